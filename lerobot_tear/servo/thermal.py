@@ -316,6 +316,11 @@ class Forecast:
     """[n, len(path_s)] case temperature at the times asked for (`forecast(path_s=...)`), else None."""
 
 
+STEADY_ITERATIONS = 12
+"""Chord steps towards the steady state of a heat that grows with temperature (each step's error shrinks by
+the heat curve's relative curvature over the rise: a few per cent, so a dozen reach a millikelvin)."""
+
+
 def forecast(
     model: ServoModel,
     *,
@@ -325,29 +330,96 @@ def forecast(
     ambient_c: Array,
     limit_c: Array,
     winding_c: Array | None = None,
+    current_per_k: Array = 0.0,
     horizon_s: float = 24 * 3600.0,
     path_s: np.ndarray | None = None,
 ) -> Forecast:
     """One call for the actuator-health forecast, vectorised over servos: the model's own network, its
-    resistance hooks (copper's R(T), taken affine in T_w — exact for copper_tempco) for the Joule heat
-    i²·R(T_w) of a constant motor current, and the board's idle heat V·I_idle. The winding starts at the
-    case temperature unless given (it leads by P·R_wc under load). `path_s`: seconds from now at which to
-    also return the case temperature (`Forecast.case_path_c`)."""
+    resistance hooks (copper's R(T), taken affine in T_w — exact for copper_tempco) and the board's idle heat
+    V·I_idle, for the Joule heat P(T_w) = i(T_w)²·R(T_w) of a constant mechanical load.
+
+    The motor current at that load may rise with the winding temperature, i(T_w) = i·(1 + s·(T_w − T_w,now))
+    with `current_per_k` s [1/K] (a held torque needs more current as the magnets weaken:
+    `held_torque_current_per_k`). P(T_w) then grows faster than linearly, so:
+
+    - the steady state solves T = T_amb + R_th·P(T) exactly, by chords of P anchored at the present winding
+      temperature (each chord's equilibrium is the next point; they converge monotonically);
+    - the response integrates the network in closed form with P replaced by its chord from now to where it
+      matters — the steady state, or the winding's temperature when the case is at the limit — so the heat is
+      exact at both ends and the crossing time, for a convex P, at most slightly early.
+
+    The winding starts at the case temperature unless given (it leads by P·R_wc under load). `path_s`: seconds
+    from now at which to also return the case temperature (`Forecast.case_path_c`)."""
     current = np.atleast_1d(np.asarray(motor_current_a, dtype=float))
     case = np.broadcast_to(np.asarray(case_c, dtype=float), current.shape)
+    start = case if winding_c is None else np.broadcast_to(np.asarray(winding_c, dtype=float), current.shape)
     r0, _ = model.motor_constants(np.zeros(current.shape))
     r1, _ = model.motor_constants(np.ones(current.shape))
-    slope = np.asarray(r1) - np.asarray(r0)
+    joule = _JouleHeat(current, np.asarray(current_per_k, dtype=float), start, np.asarray(r0), np.asarray(r1) - np.asarray(r0))
     idle_w = np.broadcast_to(np.asarray(voltage_v, dtype=float) * model.motor.idle_current_a, current.shape)
-    heat = Heat(current**2 * r0, idle_w)
-    per_k = current**2 * slope
     network = model.thermal_network()
-    steady_winding, steady_case = network.steady_state(heat, ambient_c, per_k)
-    start_winding = case if winding_c is None else np.broadcast_to(np.asarray(winding_c, dtype=float), current.shape)
-    response = network.case_response(start_winding, case, heat, ambient_c, winding_heat_per_k=per_k)
+    steady_winding, steady_case = joule.steady_state(start, idle_w, ambient_c, network)
+    for _ in range(STEADY_ITERATIONS if np.any(joule.current_per_k) else 0):  # else P is affine: exact at once
+        target = np.where(np.isfinite(steady_winding), steady_winding, start)
+        steady_winding, steady_case = joule.steady_state(target, idle_w, ambient_c, network)
+    with np.errstate(invalid="ignore"):
+        crosses = steady_case >= np.asarray(limit_c, dtype=float)
+    target = np.where(crosses | ~np.isfinite(steady_winding), joule.winding_at_case(limit_c, network), steady_winding)
+    heat, per_k = joule.chord(target, idle_w)
+    response = network.case_response(start, case, heat, ambient_c, winding_heat_per_k=per_k)
     return Forecast(
         np.broadcast_to(steady_case, current.shape),
         np.broadcast_to(steady_winding, current.shape),
         response.first_time_at(limit_c, horizon_s),
         None if path_s is None else response.at(np.asarray(path_s, dtype=float)),
     )
+
+
+@dataclass(frozen=True)
+class _JouleHeat:
+    """P(T_w) = i²·(1 + s·(T_w − T_now))²·(r0 + r_per_k·T_w): a constant mechanical load's Joule heat [W]."""
+
+    current_a: np.ndarray
+    current_per_k: np.ndarray
+    now_c: np.ndarray
+    r0_ohm: np.ndarray
+    r_per_k_ohm: np.ndarray
+
+    def at(self, winding_c: np.ndarray) -> np.ndarray:
+        current = self.current_a * np.maximum(1.0 + self.current_per_k * (winding_c - self.now_c), 0.0)
+        return current**2 * (self.r0_ohm + self.r_per_k_ohm * winding_c)
+
+    def chord(self, target_c: np.ndarray, idle_w: np.ndarray) -> tuple[Heat, np.ndarray]:
+        """The network's heat input and its slope [W/K] on T_w along the chord of P from now to `target_c`
+        (the tangent where they coincide)."""
+        span = target_c - self.now_c
+        tangent = self.current_a**2 * (2.0 * self.current_per_k * self.r0_ohm + self.r_per_k_ohm * (1.0 + 2.0 * self.current_per_k * self.now_c))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            secant = (self.at(target_c) - self.at(self.now_c)) / span
+        slope = np.where(np.abs(span) > 1e-9, secant, tangent)
+        return Heat(self.at(self.now_c) - slope * self.now_c, idle_w), slope
+
+    def steady_state(self, target_c: np.ndarray, idle_w: np.ndarray, ambient_c: Array, network: ThermalNetwork) -> tuple[Array, Array]:
+        """The network's equilibrium (winding, case) [°C] with P along its chord from now to `target_c`."""
+        heat, per_k = self.chord(target_c, idle_w)
+        return network.steady_state(heat, ambient_c, per_k)
+
+    def winding_at_case(self, case_c: Array, network: ThermalNetwork) -> np.ndarray:
+        """The winding temperature with the case at `case_c` once the fast winding node has settled: it leads
+        by the heat it passes on, T_w = T_c + P(T_w)·R_wc (fixed-point steps; P·R_wc changes little)."""
+        case = np.broadcast_to(np.asarray(case_c, dtype=float), self.current_a.shape)
+        if not network.coupled:
+            return case.copy()
+        winding = case
+        for _ in range(4):
+            winding = case + self.at(winding) * network.r_winding_case_k_per_w
+        return winding
+
+
+def held_torque_current_per_k(model: ServoModel, winding_c: Array) -> np.ndarray:
+    """Relative rise per kelvin [1/K] of the current that holds a constant torque at winding temperature(s)
+    `winding_c`: i = τ/kt(T_w), with kt through the model's torque-constant hooks (kt_derating)."""
+    winding = np.asarray(winding_c, dtype=float)
+    _, kt = model.motor_constants(winding)
+    _, kt_warmer = model.motor_constants(winding + 1.0)
+    return np.broadcast_to(np.asarray(kt, dtype=float) / np.asarray(kt_warmer, dtype=float) - 1.0, winding.shape).copy()

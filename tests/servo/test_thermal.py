@@ -5,9 +5,10 @@ import math
 
 import numpy as np
 import pytest
+import scipy.optimize
 
 from lerobot_tear.servo.model import ServoModel
-from lerobot_tear.servo.thermal import Heat, ThermalNetwork, forecast
+from lerobot_tear.servo.thermal import Heat, ThermalNetwork, forecast, held_torque_current_per_k
 
 CASE_ONLY = ThermalNetwork().with_case(45.0, 28.0)  # thermal_coupling off: the winding is lumped into the case
 TWO_NODE = CASE_ONLY.with_winding(3.0, 5.0)
@@ -136,3 +137,48 @@ def test_the_forecast_returns_the_case_path_it_crosses_the_limit_on():
     at_crossing = forecast(model, motor_current_a=np.array([0.9]), voltage_v=12.0, case_c=np.array([40.0]), ambient_c=24.4,
                            limit_c=65.0, path_s=result.seconds_to_limit)  # fmt: skip
     assert at_crossing.case_path_c[0, 0] == pytest.approx(65.0, abs=1e-6)
+
+
+def test_a_held_torque_needs_the_current_the_weakening_magnets_ask_for():
+    model = ServoModel("sts3215_c018")  # kt_derating: kt = kt25·(1 + β·(T − 25)), β = −0.12 %/K
+    beta = -0.0012
+    for winding in (25.0, 60.0):
+        expected = (1 + beta * (winding - 25)) / (1 + beta * (winding + 1 - 25)) - 1  # kt(T)/kt(T + 1) − 1
+        assert held_torque_current_per_k(model, np.array([winding]))[0] == pytest.approx(expected)
+    assert held_torque_current_per_k(ServoModel("sts3215_c018", "-kt_derating"), np.array([40.0]))[0] == 0.0
+
+
+def test_a_current_that_rises_with_temperature_settles_where_heat_balances_cooling():
+    # Lumped case: T = T_amb + R_ca·(P(T) + idle), P(T) = i²·(1 + s·(T − T0))²·R25·(1 + α(T − 25)).
+    model = ServoModel("sts3215_c018", "-thermal_coupling")
+    i, s, start, idle, r_ca, alpha = 0.45, 0.004, 33.0, 12.0 * 0.0295, 26.2, 0.00393
+
+    def balance(t: float) -> float:
+        heat = i**2 * (1 + s * (t - start)) ** 2 * 4.4 * (1 + alpha * (t - 25))
+        return 24.4 + r_ca * (heat + idle) - t
+
+    expected = scipy.optimize.brentq(balance, start, 120.0)  # the first (stable) balance: 69.8 °C
+    result = forecast(model, motor_current_a=np.array([i, i]), voltage_v=12.0, case_c=np.array([start, start]),
+                      ambient_c=24.4, limit_c=500.0, current_per_k=np.array([s, 0.0]))  # fmt: skip
+    assert result.steady_case_c[0] == pytest.approx(expected, abs=1e-3)
+    assert result.steady_case_c[0] > result.steady_case_c[1] + 5.0  # the constant current settles far cooler
+
+
+def test_the_crossing_with_a_rising_current_is_where_the_integrated_network_reaches_the_limit():
+    # An independent integration: the physics step's Euler at 0.1 s with P(T_w) re-evaluated every step.
+    model = ServoModel("sts3215_c018")
+    i, s, start, limit = 0.9, 0.004, 40.0, 65.0
+    network = model.thermal_network()
+    result = forecast(model, motor_current_a=np.array([i]), voltage_v=12.0, case_c=np.array([start]), ambient_c=24.4,
+                      limit_c=limit, current_per_k=s)  # fmt: skip
+    winding, case, t, dt = start, start, 0.0, 0.1
+    while case < limit:
+        resistance, _ = model.motor_constants(np.array([winding]))
+        heat = Heat(np.array([(i * (1 + s * (winding - start))) ** 2 * float(resistance[0])]), np.array([12.0 * model.motor.idle_current_a]))
+        winding, case = (float(x[0]) for x in network.euler_step(np.array([winding]), np.array([case]), heat, 24.4, dt))
+        t += dt
+    # The chord lies above the convex P(T_w) between its ends, so the crossing comes early, never late: by
+    # 3 % on this steep 0.9 A heat-up.
+    assert 0.95 * t <= result.seconds_to_limit[0] <= t
+    constant = forecast(model, motor_current_a=np.array([i]), voltage_v=12.0, case_c=np.array([start]), ambient_c=24.4, limit_c=limit)
+    assert constant.seconds_to_limit[0] > 1.1 * t  # the rise matters: a constant current crosses later
