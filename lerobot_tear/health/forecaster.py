@@ -9,7 +9,8 @@ reaches a limit, with an uncertainty band, from the telemetry as it arrives.
 Every `update_interval_s` the estimator (`lerobot_tear.health.estimator`) folds the interval's mean load and
 reading in; the forecast then asks the servo model's own closed-form response (`servo.thermal.forecast`),
 for every member of the posterior and every sigma point of its heat gain, ambient offset and the recent load's
-spread, where the case settles and when it reaches the limit. The mixture's weighted median is the forecast,
+spread, and of how the present load's current rises with temperature (`lerobot_tear.health.sensitivity`),
+where the case settles and when it reaches the limit. The mixture's weighted median is the forecast,
 its 2.5–97.5 % quantiles the band (the outer sigma points lie at ±2σ).
 
 A joint gets no forecast (NaN, with the reason in `status`) while its telemetry is missing, stale or out of
@@ -30,9 +31,10 @@ from lerobot_tear.health.bank import copy_servos, member_bank
 from lerobot_tear.health.config import ForecastConfig
 from lerobot_tear.health.estimator import NoiseModel, ThermalEstimator
 from lerobot_tear.health.prior import ThermalPrior, members
+from lerobot_tear.health.sensitivity import CurrentSensitivity, SensitivityNoise
 from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.servo.replay import motor_current_a, predicted_sensed_current_a
-from lerobot_tear.servo.thermal import forecast
+from lerobot_tear.servo.thermal import forecast, held_torque_current_per_k
 from lerobot_tear.telemetry.quality import PLAUSIBLE_RANGES
 from lerobot_tear.telemetry.record import TelemetryRecord
 
@@ -41,9 +43,11 @@ FORECAST_STATES: Final = ("ok", "warming_up", "missing", "stale", "out_of_range"
 STS3215 produces. The log's `<joint>.forecast_status` holds the index."""
 OK, WARMING_UP, MISSING, STALE, OUT_OF_RANGE = range(len(FORECAST_STATES))
 QUANTILES: Final = (0.025, 0.5, 0.975)
-SIGMA_SCALE: Final = 2.0
-"""Sigma points of (heat gain, ambient offset, load) at ±2σ: n + κ = 4 for three dimensions (κ = 1)."""
-SIGMA_WEIGHTS: Final = np.array([0.25] + [0.125] * 6)
+SIGMA_DIMENSIONS: Final = 4
+"""Heat gain, ambient offset, the present load, the load's current rise per kelvin."""
+SIGMA_SCALE: Final = math.sqrt(SIGMA_DIMENSIONS + 1.0)
+"""Sigma points at ±√5σ ≈ ±2.2σ: n + κ = 5 for four dimensions (κ = 1), so the centre keeps weight κ/(n + κ)."""
+SIGMA_WEIGHTS: Final = np.array([1.0 / SIGMA_SCALE**2] + [0.5 / SIGMA_SCALE**2] * (2 * SIGMA_DIMENSIONS))
 PATH_LEADS_S: Final = (300.0, 900.0)
 """Leads [s] at which the forecast path is kept: where the case is predicted to be 5 and 15 minutes on."""
 DEFAULT_AMBIENT_C: Final = 25.0
@@ -76,6 +80,8 @@ class HealthForecast:
     """Posterior mean of the heat gain k."""
     time_constant_s: np.ndarray
     """Posterior mean of the case time constant R·C [s]."""
+    current_per_k: np.ndarray
+    """Posterior mean of the present load's current rise per kelvin of winding temperature [1/K]."""
     lead_s: tuple[float, ...] = PATH_LEADS_S
     lead_c: np.ndarray = field(default_factory=lambda: np.zeros((0, len(PATH_LEADS_S))))
     """[n_joints, len(lead_s)] median case temperature `lead_s` seconds on."""
@@ -84,7 +90,7 @@ class HealthForecast:
     def none(cls, timestamp: float, joints: tuple[str, ...], status: np.ndarray, limit_c: np.ndarray) -> HealthForecast:
         nan = np.full(len(joints), np.nan)
         return cls(timestamp, joints, np.asarray(status, dtype=np.int64), *(nan.copy() for _ in range(7)),
-                   np.asarray(limit_c, dtype=float), nan.copy(), nan.copy(), nan.copy(),
+                   np.asarray(limit_c, dtype=float), nan.copy(), nan.copy(), nan.copy(), nan.copy(),
                    lead_c=np.full((len(joints), len(PATH_LEADS_S)), np.nan))  # fmt: skip
 
     def masked(self, status: np.ndarray) -> HealthForecast:
@@ -94,7 +100,7 @@ class HealthForecast:
             return self
         values = {}
         for name in ("minutes_to_limit", "minutes_low", "minutes_high", "steady_c", "steady_low_c", "steady_high_c",
-                     "reach_probability", "case_c", "heat_gain", "time_constant_s"):  # fmt: skip
+                     "reach_probability", "case_c", "heat_gain", "time_constant_s", "current_per_k"):  # fmt: skip
             values[name] = np.where(bad, np.nan, getattr(self, name))
         lead = np.where(bad[:, None], np.nan, self.lead_c)
         return HealthForecast(self.timestamp, self.joints, np.where(bad, status, self.status), lead_c=lead,
@@ -142,6 +148,7 @@ class ThermalForecaster:
         limit_c: the limit per joint (or one for all) [°C].
         config: timing and windows (`ForecastConfig`; `limit_c` and `model` there are resolved by the caller).
         prior, noise: the estimator's prior and noise model.
+        sensitivity_noise: what the current-rise filter assumes (`lerobot_tear.health.sensitivity`).
         ambient_c: room temperature; None: `config.ambient_c`, else 25 °C.
         supply_v: voltage to assume for joints whose voltage is not measured (an imported log's stated
             supply); None: such joints have no forecast.
@@ -156,6 +163,7 @@ class ThermalForecaster:
         config: ForecastConfig | None = None,
         prior: ThermalPrior | None = None,
         noise: NoiseModel | None = None,
+        sensitivity_noise: SensitivityNoise | None = None,
         ambient_c: float | None = None,
         supply_v: float | None = None,
     ) -> None:
@@ -174,6 +182,7 @@ class ThermalForecaster:
         self.supply_v = supply_v
         self.members = members(model, self.joints, self.prior)
         self.estimator = ThermalEstimator(model, self.joints, self.members, self.prior, noise or NoiseModel())
+        self.sensitivity = CurrentSensitivity(len(self.joints), sensitivity_noise or SensitivityNoise())
         self._forecast_model = member_bank(model, self.joints, self.members, repeats=len(SIGMA_WEIGHTS))
         self._joint_model = copy_servos(model, self.joints, self.joints)  # the electrical fallback, per joint
         n = len(self.joints)
@@ -219,6 +228,7 @@ class ThermalForecaster:
         gap = usable & (t - self._last_valid > self.config.max_gap_s)
         if gap.any():  # first reading, or back after a long gap: the temperature estimate starts over
             self.estimator.start(gap, np.asarray(record.temperature, dtype=float))
+            self.sensitivity.new_level(gap)
             self._history_s[gap] = 0.0
         self._interval.reading_sum += np.where(usable, record.temperature, 0.0)
         self._interval.readings += usable
@@ -258,8 +268,7 @@ class ThermalForecaster:
         if self.supply_v is not None:
             voltage = np.where(np.isfinite(voltage), voltage, self.supply_v)
         case = np.asarray(record.temperature, dtype=float)
-        with np.errstate(invalid="ignore"):
-            estimate = (self.estimator.weights() * self.estimator.mean[..., 0]).sum(axis=1)
+        estimate = self._winding_estimate()
         winding = np.where(self.estimator.started & np.isfinite(estimate), estimate, case)
         velocity = np.nan_to_num(np.radians(np.asarray(record.velocity, dtype=float)))
         duty = np.asarray(record.load, dtype=float)
@@ -285,12 +294,30 @@ class ThermalForecaster:
             reading = interval.reading_sum / interval.readings
         running = self.estimator.started & covered
         self.estimator.predict(dt, running, current_sq, np.nan_to_num(voltage), self.ambient_c)
-        self.estimator.observe(running & (interval.readings > 0), np.nan_to_num(reading))
+        read = running & (interval.readings > 0)
+        self.estimator.observe(read, np.nan_to_num(reading))
+        self._learn_sensitivity(dt, read, current_sq)
         self._loads.append((np.where(covered, current_sq, np.nan), np.where(covered, interval.seconds, 0.0)))
         interval.clear()
         ready = running & (self._history_s >= self.config.min_history_s)
         status = np.where(ready, OK, WARMING_UP)
         self._latest = self._forecast(t, ready, voltage).masked(status)
+
+    def _winding_estimate(self) -> np.ndarray:
+        """[n_joints] posterior mean of the winding temperature (NaN before a joint starts)."""
+        with np.errstate(invalid="ignore"):
+            return (self.estimator.weights() * self.estimator.mean[..., 0]).sum(axis=1)
+
+    def _learn_sensitivity(self, dt: float, joints: np.ndarray, current_sq: np.ndarray) -> None:
+        """Fold the interval's rms current against the winding temperature into the current-rise filter; a
+        joint starts at the servo model's held-torque rise (kt_derating) at its present temperature."""
+        winding = self._winding_estimate()
+        known = joints & np.isfinite(winding)
+        fresh = known & ~self.sensitivity.started
+        if fresh.any():
+            prior = held_torque_current_per_k(self._joint_model, np.where(known, winding, 25.0))
+            self.sensitivity.start(fresh, winding, prior, self.prior.current_per_k_sd)
+        self.sensitivity.update(dt, known, winding, np.sqrt(current_sq))
 
     def _forecast(self, t: float, ready: np.ndarray, voltage_v: np.ndarray) -> HealthForecast:
         if not ready.any():
@@ -299,15 +326,21 @@ class ThermalForecaster:
         n, m = est.shape
         load, load_sd = self._present_load()
         mean, cov = est.mean, est.cov
-        # sigma points of (k, b, load) per member: centre, then ± SIGMA_SCALE along each Cholesky column
-        spread = np.zeros((n, m, 3, 3))
+        per_k = np.nan_to_num(self.sensitivity.per_k)
+        load_cov = np.zeros((n, 2, 2))
+        load_cov[:, 0, 0], load_cov[:, 1, 1] = load_sd**2, np.nan_to_num(self.sensitivity.per_k_sd) ** 2
+        # sigma points of (k, b, load, current rise) per member: centre, then ± SIGMA_SCALE along each
+        # Cholesky column
+        d = SIGMA_DIMENSIONS
+        spread = np.zeros((n, m, d, d))
         spread[..., :2, :2] = cov[..., 2:, 2:]
-        spread[..., 2, 2] = load_sd[:, None] ** 2
-        factor = np.linalg.cholesky(spread + 1e-12 * np.eye(3))
-        centre = np.concatenate([mean[..., 2:], np.broadcast_to(load[:, None, None], (n, m, 1))], axis=-1)
+        spread[..., 2:, 2:] = load_cov[:, None]
+        factor = np.linalg.cholesky(spread + 1e-12 * np.eye(d))
+        external = np.broadcast_to(np.stack([load, per_k], axis=-1)[:, None, :], (n, m, 2))
+        centre = np.concatenate([mean[..., 2:], external], axis=-1)
         offsets = SIGMA_SCALE * np.swapaxes(factor, -1, -2)  # rows: the columns of the factor
         points = np.concatenate([centre[..., None, :], centre[..., None, :] + offsets, centre[..., None, :] - offsets], axis=-2)
-        gain, offset, level = (np.nan_to_num(points[..., i]) for i in range(3))  # [n, m, 7]
+        gain, offset, level, rise = (np.nan_to_num(points[..., i]) for i in range(d))  # [n, m, 2d + 1]
         repeat = (slice(None), slice(None), None)
         result = forecast(
             self._forecast_model,
@@ -316,6 +349,7 @@ class ThermalForecaster:
             case_c=np.broadcast_to(np.nan_to_num(mean[..., 1])[repeat], gain.shape).ravel(),
             winding_c=np.broadcast_to(np.nan_to_num(mean[..., 0])[repeat], gain.shape).ravel(),
             ambient_c=(self.ambient_c + offset).ravel(),
+            current_per_k=rise.ravel(),
             limit_c=np.broadcast_to(self.limit_c[:, None, None], gain.shape).ravel(),
             horizon_s=self.config.horizon_min * 60.0,
             path_s=np.array(PATH_LEADS_S),
@@ -344,6 +378,7 @@ class ThermalForecaster:
             case_c=(member_w * mean[..., 1]).sum(axis=1),
             heat_gain=(member_w * mean[..., 2]).sum(axis=1),
             time_constant_s=(member_w * tau).sum(axis=1),
+            current_per_k=per_k,
             lead_c=lead,
         )
 

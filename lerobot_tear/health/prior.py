@@ -48,6 +48,10 @@ class ThermalPrior:
     """95 % factor of the heat gain k on the Joule heat computed from the measured current."""
     ambient_spread_c: float = 6.0
     """95 % half-width of the ambient offset b [K]: room temperature and idle heat."""
+    current_per_k_sd: float = 0.0025
+    """Standard deviation [1/K] of the present load's current rise per kelvin around the servo model's held-torque
+    rise (kt_derating, +0.12 %/K): ours, as wide as the load sweep's 800 g hold (~+0.4 %/K) is from it, so that
+    a heat-up teaches it (`lerobot_tear.health.sensitivity`)."""
     quadrature_points: int = 5
     """Gauss–Hermite points per network parameter (members = points²)."""
 
@@ -56,6 +60,8 @@ class ThermalPrior:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 1.0):
                 raise ValueError(f"{name} is a 95 % factor (×/÷), so it must be above 1, got {value!r}")
+        if not (math.isfinite(self.current_per_k_sd) and self.current_per_k_sd >= 0.0):
+            raise ValueError(f"current_per_k_sd must be a non-negative number per kelvin, got {self.current_per_k_sd!r}")
         if not (math.isfinite(self.ambient_spread_c) and self.ambient_spread_c > 0.0):
             raise ValueError(f"ambient_spread_c must be a positive number of kelvin, got {self.ambient_spread_c!r}")
         if isinstance(self.quadrature_points, bool) or not isinstance(self.quadrature_points, int) or not 1 <= self.quadrature_points <= 9:
