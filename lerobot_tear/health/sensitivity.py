@@ -32,8 +32,10 @@ class SensitivityNoise:
     log_current_sd: float = 0.1
     """Spread of one interval's ln i: Present_Current read at 1 Hz scatters by ~±3 counts of ~20 under a held
     load (the load sweep's 800 g run), ~10 % for an interval of a few readings."""
-    level_walk: float = 0.002
-    """Drift of the level a [1/√s]: ~6 % per 15 minutes of a load that creeps (a slipping thread, a cable)."""
+    level_walk: float = 0.0005
+    """Drift of the level a [1/√s]: ~1.5 % per 15 minutes of a load that creeps (a slipping thread, a cable).
+    Ours: small enough that a 20-minute hold's rise with temperature is not absorbed as drift (at 0.002/√s,
+    half of a 0.4 %/K rise is), since heating is slow and monotone, any drift is partly read as s."""
     jump_sigmas: float = 4.0
     """An innovation beyond this many standard deviations is a change of load, not of temperature."""
     level_sd: float = 1.0
