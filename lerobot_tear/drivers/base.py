@@ -61,6 +61,11 @@ class ArmDriver(ABC):
         """Seconds on the clock `read()` stamps its records with (wall clock for hardware, simulated time for
         the twin): how old a record is, is `now() - record.timestamp`."""
 
+    def read_register(self, name: str) -> dict[str, int]:
+        """One control-table register of every motor (raw value, by joint), e.g. "Max_Temperature_Limit"
+        (STS3215 memory table, EEPROM address 13): what the firmware itself acts on, not a default."""
+        raise NotImplementedError(f"{type(self).__name__} cannot read the servos' control table")
+
     def joint_angles_rad(self) -> np.ndarray | None:
         """The joints' exact MJCF angles [rad] in `JOINTS` order where the driver knows them (the twin), else
         None (a real arm reports only its encoders)."""

@@ -122,6 +122,12 @@ class FeetechArmDriver(ArmDriver):
         return self.codec.record(blocks, self.now())
 
     @check_if_not_connected
+    def read_register(self, name: str) -> dict[str, int]:
+        with self._port_guard(f"the {name} SYNC_READ of every motor"):
+            values = self.bus.sync_read(name, normalize=False, num_retry=self.num_read_retries)
+        return {joint: int(value) for joint, value in values.items()}
+
+    @check_if_not_connected
     def write_goal(self, goal: Mapping[str, float], *, clamp: bool = True) -> dict[str, float]:
         clamped = self.codec.clamp(goal, limit=clamp)
         if clamped:

@@ -108,6 +108,11 @@ class TwinArmDriver(ArmDriver):
             blocks = {joint: device.read(start, size) for joint, device in self._devices.items()}
             return self.codec.record(blocks, self.twin.time)
 
+    @check_if_not_connected
+    def read_register(self, name: str) -> dict[str, int]:
+        with self.twin.lock:
+            return {joint: int(device.registers.get(name)) for joint, device in self._devices.items()}
+
     def joint_angles_rad(self) -> np.ndarray:
         with self.twin.lock:
             return self.twin.joint_positions()

@@ -20,7 +20,6 @@ import numpy as np
 from lerobot_tear.control.clock import RealTimeClock
 from lerobot_tear.control.step import ControlStep
 from lerobot_tear.control.tick import TickSink
-from lerobot_tear.drivers.twin import TwinArmDriver
 from lerobot_tear.evaluation.safety import TrialAbort
 from lerobot_tear.robots.tear_session import POSITION_KEYS, TeARSession
 from lerobot_tear.sim.twin import So101Twin
@@ -135,13 +134,7 @@ class TrialArm:
 
     def max_temperature_limits_c(self) -> np.ndarray:
         """Each servo's Max_Temperature_Limit [°C], read from its control table (EEPROM address 13)."""
-        driver = self.driver
-        if isinstance(driver, TwinArmDriver):
-            with driver.twin.lock:
-                return np.array(
-                    [float(device.registers.get("Max_Temperature_Limit")) for device in driver.twin.devices]
-                )
-        values = driver.bus.sync_read("Max_Temperature_Limit", list(self.joints), normalize=False)
+        values = self.driver.read_register("Max_Temperature_Limit")
         return np.array([float(values[joint]) for joint in self.joints])
 
     def torque_off(self) -> None:

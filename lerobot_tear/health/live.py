@@ -39,11 +39,14 @@ from typing import Final
 import numpy as np
 
 from lerobot_tear.control.tick import ControlTick
+from lerobot_tear.drivers.base import ArmDriver
 from lerobot_tear.health.config import ForecastConfig
 from lerobot_tear.health.forecaster import FORECAST_STATES, STALE, HealthForecast, ThermalForecaster
 from lerobot_tear.servo.model import ServoModel
 
 logger = logging.getLogger(__name__)
+MAX_TEMPERATURE_LIMIT_RANGE_C: Final = 100.0
+"""The highest Max_Temperature_Limit the STS3215 accepts (memory table: 0–100 °C)."""
 
 LOGGED_CHANNELS: Final = ("minutes_to_limit", "t_steady", "forecast_status")
 """The forecast's column groups in the telemetry log: `<joint>.minutes_to_limit`, `<joint>.t_steady`,
@@ -108,16 +111,25 @@ class ForecastHook:
         *,
         ambient_c: float | None = None,
         background: bool = False,
+        driver: ArmDriver | None = None,
     ) -> ForecastHook:
         """The hook a TeAR robot builds: the model from `config.model` (or the nominal `servo_variant`), the
-        limit from `config.limit_c` (or the variant's Max_Temperature_Limit register)."""
+        limit from `config.limit_c`, else each servo's Max_Temperature_Limit read over `driver`
+        (`control_table_limits_c`), else the variant's register default."""
         from lerobot_tear.servo.calibrated import build_servo_model
         from lerobot_tear.so101 import JOINTS
         from lerobot_tear.telemetry.quality import ServoLimits
 
+        joints = tuple(joints or JOINTS)
         model = build_servo_model(servo_variant, model_file=config.model)
-        limit = config.limit_c if config.limit_c is not None else ServoLimits.for_arm(servo_variant).max_temperature_c
-        return cls(model, joints or JOINTS, config, limit_c=limit, ambient_c=ambient_c, background=background)
+        default = ServoLimits.for_arm(servo_variant).max_temperature_c
+        if config.limit_c is not None:
+            limit: float | np.ndarray = config.limit_c
+        elif driver is not None:
+            limit = control_table_limits_c(driver, joints, default)
+        else:
+            limit = default
+        return cls(model, joints, config, limit_c=limit, ambient_c=ambient_c, background=background)
 
     def __call__(self, tick: ControlTick) -> Mapping[str, np.ndarray]:
         if self.failed is not None:
@@ -193,6 +205,25 @@ class ForecastHook:
             return
         self._last_warning_s = now_s
         logger.warning(warning_line(forecast, soon))
+
+
+def control_table_limits_c(driver: ArmDriver, joints: Sequence[str], default_c: float) -> np.ndarray:
+    """Each joint's Max_Temperature_Limit [°C] as its servo's control table holds it (read over `driver`),
+    where the firmware cuts torque; `default_c` (logged as a notice) for a servo that does not answer or
+    holds a value outside the register's 0–100 °C range (STS3215 memory table)."""
+    try:
+        values = driver.read_register("Max_Temperature_Limit")
+    except (ConnectionError, NotImplementedError) as error:
+        logger.warning("Thermal forecast: could not read Max_Temperature_Limit over the bus (%s); forecasting "
+                       "against the variant's default %g °C. Give --robot.forecast.limit_c to be sure.", error, default_c)  # fmt: skip
+        return np.full(len(joints), float(default_c))
+    limits = np.array([float(values.get(joint, math.nan)) for joint in joints])
+    bad = ~((limits > 0.0) & (limits <= MAX_TEMPERATURE_LIMIT_RANGE_C))
+    if bad.any():
+        named = ", ".join(f"{joint} ({values.get(joint, 'no answer')})" for joint, b in zip(joints, bad) if b)
+        logger.warning("Thermal forecast: Max_Temperature_Limit of %s is not a limit (0-100 °C); forecasting them "
+                       "against the variant's default %g °C.", named, default_c)  # fmt: skip
+    return np.where(bad, float(default_c), limits)
 
 
 def warning_line(forecast: HealthForecast, joints: np.ndarray) -> str:

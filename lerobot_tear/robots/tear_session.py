@@ -115,7 +115,7 @@ class TeARSession:
         if self.forecast.enabled:
             self.forecast_hook = ForecastHook.for_arm(
                 self.forecast, self.settings.variant, ambient_c=self.ambient_c,
-                background=self.forecast_in_background,
+                background=self.forecast_in_background, driver=driver,
             )
             hooks.append(self.forecast_hook)
         extra_channels = LOGGED_CHANNELS if self.forecast_hook is not None else ()

@@ -424,3 +424,9 @@ def test_a_disconnected_driver_refuses_to_be_used_and_a_connected_one_to_connect
     for use in (driver.read, lambda: driver.write_goal({"gripper": 10.0}), driver.disconnect):
         with pytest.raises(DeviceNotConnectedError, match="FeetechArmDriver is not connected"):
             use()
+
+
+def test_a_control_table_register_is_read_from_every_motor_over_the_bus(driver, twin):
+    twin.servos.registers[JOINTS.index("shoulder_lift")].set("Max_Temperature_Limit", 60)
+    limits = driver.read_register("Max_Temperature_Limit")  # STS3215 memory table: EEPROM address 13
+    assert limits == {joint: 60 if joint == "shoulder_lift" else 70 for joint in JOINTS}

@@ -93,3 +93,26 @@ def test_in_the_background_the_loop_only_queues_and_the_worker_forecasts_every_r
         background.close()
     assert background._worker is None and all(t.name != "thermal-forecast" for t in threading.enumerate())
     np.testing.assert_array_equal(background.latest.minutes_to_limit, inline.latest.minutes_to_limit)
+
+
+def test_the_limit_is_each_servos_control_table_value_and_a_bad_one_falls_back_with_a_notice(caplog):
+    from lerobot_tear.drivers.twin import TwinArmDriver
+    from lerobot_tear.health.live import control_table_limits_c
+    from lerobot_tear.sim.twin import So101Twin
+    from lerobot_tear.so101 import JOINTS
+
+    twin = So101Twin()
+    twin.servos.registers[JOINTS.index("shoulder_lift")].set("Max_Temperature_Limit", 60)
+    twin.servos.registers[JOINTS.index("gripper")].set("Max_Temperature_Limit", 0)  # not a limit the firmware keeps
+    driver = TwinArmDriver(twin)
+    with caplog.at_level(logging.WARNING, logger="lerobot_tear.health.live"):
+        unread = control_table_limits_c(driver, JOINTS, 70.0)  # not connected: the bus cannot be read
+        driver.connect()
+        try:
+            limits = control_table_limits_c(driver, JOINTS, 70.0)
+        finally:
+            driver.disconnect()
+    assert unread.tolist() == [70.0] * 6
+    assert limits.tolist() == [70.0, 60.0, 70.0, 70.0, 70.0, 70.0]
+    notices = [r.getMessage() for r in caplog.records]
+    assert len(notices) == 2 and "could not read" in notices[0] and "gripper (0)" in notices[1]
