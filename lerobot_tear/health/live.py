@@ -12,7 +12,7 @@ filter and the closed-form forecast run once per `update_interval_s`) and return
     forecast_c         the case temperature forecast `PATH_LEADS_S[0]` (5 min) on [°C], for Rerun
     limit_c            the limit forecast against [°C], for Rerun
 
-The telemetry log keeps `LOGGED_CHANNELS`; Rerun draws `forecast_c` and `limit_c` in the per-joint
+The telemetry log keeps `LOGGED_CHANNELS` (a replay of it draws what the live view drew); Rerun draws `forecast_c` and `limit_c` in the per-joint
 actuator-health views (`lerobot_tear.viz.entities.HEALTH_EXTRAS`). When a joint is predicted to reach the
 limit within `warn_minutes`, one console line says so, at most once per `warn_interval_s` (on the
 telemetry's clock). A forecast that raises is reported once and switched off: the hook never stops the loop.
@@ -48,9 +48,10 @@ logger = logging.getLogger(__name__)
 MAX_TEMPERATURE_LIMIT_RANGE_C: Final = 100.0
 """The highest Max_Temperature_Limit the STS3215 accepts (memory table: 0–100 °C)."""
 
-LOGGED_CHANNELS: Final = ("minutes_to_limit", "t_steady", "forecast_status")
+LOGGED_CHANNELS: Final = ("minutes_to_limit", "t_steady", "forecast_status", "forecast_c", "limit_c")
 """The forecast's column groups in the telemetry log: `<joint>.minutes_to_limit`, `<joint>.t_steady`,
-`<joint>.forecast_status`."""
+`<joint>.forecast_status`, and what Rerun draws (`forecast_c`, `limit_c`), so that `lerobot-tear replay`
+draws the forecast path and the limit line as the live view did."""
 OBSERVED_CHANNELS: Final = ("minutes_to_limit", "t_steady")
 """What `--robot.forecast.observe=true` adds to the observation, as `<joint>.<channel>`."""
 RERUN_CHANNELS: Final = ("forecast_c", "limit_c")

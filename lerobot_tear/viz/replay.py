@@ -3,7 +3,9 @@ per episode (the same entities and blueprint as the live view), sent as whole co
 
 A telemetry log (docs/telemetry-log.md) gives the telemetry and the goal sent each tick; the control loop's
 log also has, per joint, the command source's goal (`<joint>.base_goal_pos`), the TeAR gate (`<joint>.gate`)
-and the fault code (`<joint>.fault`, as `ControlTick.fault`), shown when present. A dataset adds its camera
+and the fault code (`<joint>.fault`, as `ControlTick.fault`), shown when present; the log's extra channels
+(e.g. the actuator-health forecast's, `lerobot_tear.health.live.LOGGED_CHANNELS`) are drawn as the live view
+draws the tick's extras: the forecast path and limit line per joint, the rest in the Extras tab. A dataset adds its camera
 frames and its `action` as the base goal (LeRobot records the action before the robot rectifies it). Rows are matched by `episode_index` and `frame_index`.
 """
 
@@ -55,6 +57,7 @@ class LoggedSession:
             telemetry={suffix: _channel(frame, self.log.joints, suffix) for suffix in CHANNELS},
             status=_channel(frame, self.log.joints, "status").astype(np.uint8),
             sent_goal=_channel(frame, self.log.joints, "goal_pos"),
+            extras={name: _channel(frame, self.log.joints, name) for name in self.log.extra_channels},
             **{CONTROL_CHANNELS[name]: values[rows] for name, values in self.control.items()},
         )
 
@@ -75,7 +78,8 @@ def read_logged_session(path: Path) -> LoggedSession:
         if all(f"{joint}.{channel}" in names for joint in log.joints)
     }
     ours = {column for columns in control_columns.values() for column in columns}
-    ignored = [name for name in names if name not in column_dtypes(log.joints) and name not in ours]
+    known = column_dtypes(log.joints, log.extra_channels)
+    ignored = [name for name in names if name not in known and name not in ours]
     if ignored:
         warnings.warn(
             f"{path}: ignoring columns the telemetry log format does not define: {ignored}", stacklevel=2

@@ -4,6 +4,7 @@ TeAR robots' `--robot.forecast.*` (log columns, opt-in observation features)."""
 
 import logging
 import threading
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -89,6 +90,9 @@ def test_in_the_background_the_loop_only_queues_and_the_worker_forecasts_every_r
         for tick in ticks(heating_hold[:200]):
             background(tick)
             inline(tick)
+            deadline = time.monotonic() + 30.0  # a loaded machine: let the worker keep up, or it drops (by design)
+            while background._queue and time.monotonic() < deadline:
+                time.sleep(0.001)
     finally:
         background.close()
     assert background._worker is None and all(t.name != "thermal-forecast" for t in threading.enumerate())

@@ -42,7 +42,7 @@ def test_a_hot_twin_past_a_user_ceiling_is_forecast_at_it_in_the_log_and_the_obs
     forecast = ForecastConfig(enabled=True, observe=True, limit_c=55.0, min_history_s=1.0, update_interval_s=0.5)
     robot, observations, log = run(tmp_path, 60, initial_temperature_c=60.0, forecast=forecast)
     assert {f"{joint}.{name}" for joint in JOINTS for name in ("minutes_to_limit", "t_steady")} <= set(robot.observation_features)
-    assert log.extra_channels == ("minutes_to_limit", "t_steady", "forecast_status")
+    assert log.extra_channels == ("minutes_to_limit", "t_steady", "forecast_status", "forecast_c", "limit_c")
     minutes = log.channel("minutes_to_limit")
     assert np.isnan(minutes[:30]).all()  # 1 s at 30 Hz before the first forecast
     np.testing.assert_array_equal(minutes[-1], 0.0)  # 60 °C read against a 55 °C ceiling: already there

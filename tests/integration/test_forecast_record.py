@@ -59,7 +59,7 @@ def test_lerobot_record_with_the_forecast_logs_its_columns_warns_and_fills_the_r
     assert len(warnings) == 1, output[-3000:]  # rate-limited: one line per minute of the twin's clock
     assert "is at its 58 °C limit" in warnings[0] and "lighten its load or let it cool" in warnings[0]
     for log in (read_telemetry_log(log_path), read_dataset_telemetry(root)):
-        assert log.extra_channels == ("minutes_to_limit", "t_steady", "forecast_status")
+        assert log.extra_channels == ("minutes_to_limit", "t_steady", "forecast_status", "forecast_c", "limit_c")
         minutes, status = log.channel("minutes_to_limit"), log.channel("forecast_status")
         assert np.isnan(minutes[status != 0]).all()  # no forecast: NaN, never a number
         assert (minutes[status == 0] >= 0).all() and (status[-1] == 0).all()

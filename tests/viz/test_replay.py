@@ -20,7 +20,16 @@ import rerun_cli
 from lerobot_tear.cli.main import main
 from lerobot_tear.so101 import JOINTS
 from lerobot_tear.telemetry.log import LogMetadata, TelemetryLogWriter, read_telemetry_log
-from lerobot_tear.viz.entities import camera_path, command_path, fault_path, gate_path, telemetry_path
+from lerobot_tear.viz.entities import (
+    camera_path,
+    command_path,
+    extra_path,
+    fault_path,
+    forecast_path,
+    gate_path,
+    limit_path,
+    telemetry_path,
+)
 from lerobot_tear.viz.rrd import list_recordings, read_rrd
 
 from .conftest import twin_ticks
@@ -102,6 +111,32 @@ def test_the_control_loop_s_columns_are_shown_when_the_log_has_them(sim_log, tmp
     np.testing.assert_array_equal(codes, [3, 3, 3])
     _, texts = recording.column("/events", "TextLog:text")
     assert ["wrist_flex: telemetry out_of_range, command passed through unchanged"] in texts
+
+
+def test_a_log_with_the_forecast_columns_draws_the_forecast_path_and_limit_line_as_the_live_view(sim_log, tmp_path):
+    """The forecast's columns (`lerobot_tear.health.live.LOGGED_CHANNELS`), declared by the log's extra channels."""
+    frame = read_telemetry_log(sim_log).frame.copy()
+    channels = ("minutes_to_limit", "forecast_c", "limit_c")
+    for j, joint in enumerate(JOINTS):
+        frame[f"{joint}.minutes_to_limit"] = np.inf
+        frame[f"{joint}.forecast_c"] = np.linspace(40.0, 45.0, len(frame)) + j
+        frame[f"{joint}.limit_c"] = 70.0 - j
+    csv = tmp_path / "forecast.csv"
+    with csv.open("w") as file:
+        file.write(f"# lerobot_tear.servo_variant=sts3215_c001\n# lerobot_tear.extra_channels={','.join(channels)}\n")
+        frame.to_csv(file, index=False)
+    out = tmp_path / "forecast.rrd"
+    assert main(["replay", str(csv), f"--rrd={out}"]) == 0
+    contents = read_rrd(out)
+    recording = contents.recordings[0]
+    rows = frame["episode_index"] == frame["episode_index"].iloc[0]
+    for joint in ("shoulder_lift", "gripper"):
+        _, forecast = recording.scalars(forecast_path(joint))
+        np.testing.assert_allclose(forecast, frame.loc[rows, f"{joint}.forecast_c"])
+        _, limit = recording.scalars(limit_path(joint))
+        np.testing.assert_array_equal(limit, frame.loc[rows, f"{joint}.limit_c"])
+    assert extra_path("minutes_to_limit", "elbow_flex") in recording.entity_paths  # the rest: the Extras tab
+    assert "Extras" in contents.blueprints[0].containers
 
 
 # --- a LeRobot dataset with its telemetry log ---------------------------------------------------------------------
