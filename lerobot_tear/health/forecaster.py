@@ -11,7 +11,7 @@ reading in; the forecast then asks the servo model's own closed-form response (`
 for every member of the posterior and every sigma point of its heat gain, ambient offset and the recent load's
 spread, and of how the present load's current rises with temperature (`lerobot_tear.health.sensitivity`),
 where the case settles and when it reaches the limit. The mixture's weighted median is the forecast,
-its 2.5–97.5 % quantiles the band (the outer sigma points lie at ±2σ).
+its 2.5–97.5 % quantiles the band (the outer sigma points lie at ±√5σ ≈ ±2.2σ).
 
 A joint gets no forecast (NaN, with the reason in `status`) while its telemetry is missing, stale or out of
 range, and until it has `min_history_s` of usable telemetry: never a number that the data do not support.
