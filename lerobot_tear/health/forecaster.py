@@ -30,6 +30,7 @@ from lerobot_tear.health.bank import copy_servos, member_bank
 from lerobot_tear.health.config import ForecastConfig
 from lerobot_tear.health.estimator import NoiseModel, ThermalEstimator
 from lerobot_tear.health.prior import ThermalPrior, members
+from lerobot_tear.servo.control_table import duty_from_load
 from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.servo.replay import motor_current_a, predicted_sensed_current_a
 from lerobot_tear.servo.thermal import forecast
@@ -262,7 +263,7 @@ class ThermalForecaster:
             estimate = (self.estimator.weights() * self.estimator.mean[..., 0]).sum(axis=1)
         winding = np.where(self.estimator.started & np.isfinite(estimate), estimate, case)
         velocity = np.nan_to_num(np.radians(np.asarray(record.velocity, dtype=float)))
-        duty = np.asarray(record.load, dtype=float)
+        duty = duty_from_load(np.asarray(record.load, dtype=float))
         predicted = predicted_sensed_current_a(self._joint_model, duty, voltage, velocity, winding, case)
         current = motor_current_a(duty, np.asarray(record.current, dtype=float), np.nan_to_num(predicted))
         return current**2, voltage

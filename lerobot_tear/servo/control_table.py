@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import Enum
-from typing import Final
+from typing import Any, Final
 
 
 class Access(Enum):
@@ -110,6 +110,19 @@ CURRENT_LSB_A: Final = 0.0065
 VOLTAGE_LSB_V: Final = 0.1
 LOAD_LSB: Final = 0.001
 """Present_Load, Torque_Limit, Max_Torque_Limit and Minimum_Startup_Force count 0.1 % of PWM duty."""
+PRESENT_LOAD_SIGN: Final = -1
+"""Present_Load = PRESENT_LOAD_SIGN · duty, the model's duty being positive when it drives toward higher positions.
+
+The STS3215 reports the PWM duty positive (bit 10 clear) while it drives toward *lower* positions: in the public
+SO-101 load sweep (Minko82/xlerobot-pro-data, A2/actuator_load, raw register words) every joint that holds above
+its Goal_Position reads a positive word and every joint below it a word with bit 10 set (first tick of the 800 g
+run, right arm: shoulder_pan, shoulder_lift, elbow_flex, wrist_flex above their goals read +0.026/+0.196/+0.136/
++0.050, wrist_roll 4 steps below reads −0.022). LeRobot decodes the word with its sign at bit 10, keeping it."""
+
+
+def duty_from_load(load: Any) -> Any:
+    """The duty (positive toward higher positions) from a Present_Load reading in duty units (the `load` channel)."""
+    return PRESENT_LOAD_SIGN * load
 
 TELEMETRY_BLOCK: Final = (56, 15)
 """Present_Position (56) to Present_Current (69–70): one SYNC_READ returns everything the driver needs."""

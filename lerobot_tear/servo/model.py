@@ -31,6 +31,7 @@ from lerobot_tear.servo.control_table import (
     BY_NAME,
     CURRENT_LSB_A,
     LOAD_LSB,
+    PRESENT_LOAD_SIGN,
     STEPS_PER_REV,
     TABLE_SIZE,
     VOLTAGE_LSB_V,
@@ -773,7 +774,7 @@ class ServoBank:
         values = {
             "Present_Position": present,
             "Present_Velocity": np.clip(velocity, -32767, 32767),
-            "Present_Load": np.clip(np.rint(self.duty / LOAD_LSB), -1000, 1000),
+            "Present_Load": np.clip(np.rint(PRESENT_LOAD_SIGN * self.duty / LOAD_LSB), -1000, 1000),
             "Present_Voltage": np.clip(np.rint(voltage), 0, 255),
             "Present_Temperature": np.clip(np.rint(temperature), 0, 255),
             "Present_Current": np.clip(np.rint(current), 0, 32767),

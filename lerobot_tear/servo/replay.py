@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from lerobot_tear.servo.control_table import duty_from_load
 from lerobot_tear.servo.model import OperatingConditions, Readings, ServoModel
 from lerobot_tear.servo.thermal import ThermalNetwork
 
@@ -53,7 +54,7 @@ class ReplayInputs:
         return cls(
             time_s=log.frame["timestamp"].to_numpy(dtype=float),
             episode=log.frame["episode_index"].to_numpy(),
-            duty=log.channel("load"),
+            duty=duty_from_load(log.channel("load")),
             velocity_rad_s=np.radians(log.channel("vel")),
             current_a=log.channel("current"),
             voltage_v=log.channel("voltage"),
