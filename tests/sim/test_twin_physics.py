@@ -43,14 +43,19 @@ def test_holding_the_arm_straight_out_without_gear_friction_draws_gravity_over_k
     load = log.channel("load")[-1, 1]
     resistance = 2.676 * (1 + 0.00393 * (winding_c - 25))
     motor_current = load * 5.0 / resistance  # duty·V/R at standstill, from the telemetry
-    assert motor_current == pytest.approx(-expected_a, rel=0.03)
+    assert motor_current == pytest.approx(expected_a, rel=0.03)
     # Present_Current reports the supply-side current duty·i, quantised to 6.5 mA.
     assert log.channel("current")[-1, 1] == pytest.approx(abs(load) * expected_a, abs=0.0065 * 2)
 
 
 def test_the_gears_carry_part_of_the_load_of_a_straight_arm_that_settled_with_gravity(tmp_path):
     log = hold(tmp_path / "l.parquet", pose="straight_out", seconds=8, effects="-supply_sag")
-    duty = -log.channel("load")[-1, 1]
+    # Gravity pulls shoulder_lift toward higher positions and the servo pushes back toward lower ones: the STS3215
+    # reports that as a positive Present_Load (the public SO-101 load sweep: joints held above their goal read
+    # positive words), so the twin must too.
+    assert log.channel("pos")[-1, 1] > log.channel("goal_pos")[-1, 1]
+    duty = log.channel("load")[-1, 1]
+    assert duty > 0
     motor_torque = duty * 5.0 * 1.2116 / 2.676  # duty·V·kt/R at standstill
     # Settling into the pose with gravity leaves the joint at the back-driven edge of the gears' friction:
     # the motor holds η_b·(G − K_c) with η_b = 1/(1 + K_m) = 1/1.40 (gear_efficiency), 0.57 N·m or 67 % of G;
