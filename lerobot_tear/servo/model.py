@@ -273,6 +273,8 @@ class LoopConfig:
 
 def goal_steps(goal: Any, min_limit: Any, max_limit: Any, homing: Any) -> Any:
     """Goal in encoder steps: Goal_Position clamped to the position limits (when set), plus Homing_Offset."""
+    if isinstance(goal, float):  # one servo's goal write, a control loop's every tick: ~10x cheaper than numpy
+        return (min(max_limit, max(min_limit, goal)) if min_limit < max_limit else goal) + homing
     clamped = np.where(min_limit < max_limit, np.minimum(max_limit, np.maximum(min_limit, goal)), goal)
     return clamped + homing
 
@@ -296,11 +298,43 @@ def encode_column(tables: np.ndarray, register: Register, values: np.ndarray) ->
         tables[:, register.address + byte] = (values >> (8 * byte)) & 0xFF
 
 
+class RegisterColumns:
+    """Several registers of every table row encoded in one go (what `encode_column` does for one): the
+    sensor sample writes nine registers of every servo per call, and one fancy-indexed store is ~10x
+    cheaper than nine column-by-column ones."""
+
+    def __init__(self, registers: Sequence[Register]) -> None:
+        self.registers = tuple(registers)
+        self._columns = np.array([r.address + b for r in self.registers for b in range(r.size)])
+        self._rows = np.array([i for i, r in enumerate(self.registers) for _ in range(r.size)])
+        self._shifts = np.array([8 * b for r in self.registers for b in range(r.size)])[:, None]
+        sign_bits = [0 if r.sign_bit is None else 1 << r.sign_bit for r in self.registers]
+        self._sign = np.array(sign_bits, dtype=np.int64)[:, None]
+        self._signed = self._sign != 0
+
+    def encode(self, tables: np.ndarray, values: np.ndarray) -> None:
+        """Store integers (already in range; `values[i]` for register i, any shape of one value per row)."""
+        values = values.astype(np.int64).reshape(len(self.registers), -1)
+        values = np.where(self._signed & (values < 0), -values | self._sign, values)  # sign-magnitude
+        tables[:, self._columns] = ((values[self._rows] >> self._shifts) & 0xFF).T
+
+
+SAMPLED = RegisterColumns([BY_NAME[name] for name in (
+    "Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",
+    "Present_Current", "Status", "Moving", "Goal_Position_2",
+)])  # fmt: skip
+"""The registers a sensor sample writes, in the order `ServoBank.sample` computes them."""
+SAMPLED_LOW = np.array([-np.inf, -32767, -1000, 0, 0, 0, -np.inf, -np.inf, -np.inf])[:, None, None]
+SAMPLED_HIGH = np.array([np.inf, 32767, 1000, 255, 255, 32767, np.inf, np.inf, np.inf])[:, None, None]
+"""Each sampled register's range (the position and the profiled target wrap instead, Status and Moving are
+bits)."""
+
+
 def _full(value: Any, shape: tuple[int, int]) -> np.ndarray:
     """`value` as a [n_envs, n_servos] array; one shared by every arm stays a broadcast view (stride 0 over arms)."""
     if isinstance(value, np.ndarray) and value.shape == shape:
         return value
-    if np.ndim(value) == 0:  # the common case, built directly (np.broadcast_to costs ~10 µs)
+    if isinstance(value, (float, int)) or np.ndim(value) == 0:  # the common case, built directly (np.broadcast_to costs ~10 µs)
         return np.ndarray(shape, dtype=float, buffer=np.array([float(value)]), strides=(0, 0))
     return np.broadcast_to(value, shape)
 
@@ -414,7 +448,10 @@ class ServoBank:
         self.joint_state: Callable[[], tuple[float, np.ndarray, np.ndarray]] | None = None
         """Where a sensor sample reads a stamp of the instant and the joints' angles and speeds now, when the bank is
         stepped less often than its joints move (a simulator holding the servos' output over several physics steps
-        sets it)."""
+        sets it, with `joint_stamp`)."""
+        self.joint_stamp: Callable[[], float] | None = None
+        """The stamp `joint_state` would return now, without reading the joints (a sample at an instant already
+        sampled then costs one call)."""
         self.refresh()
         self.reset()
 
@@ -590,10 +627,13 @@ class ServoBank:
         moving = (goal != target) | (speed != 0.0)
         if hooks["goal"]:
             moving &= ~np.isnan(goal)
-        if moving.any():
+        if np.count_nonzero(moving):
             advanced, speed = self.model.firmware.advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, dt)
-            self.target_steps = target = np.where(moving, advanced, target)
-            self.profile_speed = np.where(moving, speed, self.profile_speed)
+            if hooks["goal"]:  # a goal not yet due (NaN) leaves its servo's profile where it is
+                advanced, speed = np.where(moving, advanced, target), np.where(moving, speed, self.profile_speed)
+            # (otherwise every goal is finite, and the profile leaves a servo at rest on its goal as it is)
+            self.target_steps = target = advanced
+            self.profile_speed = speed
         self.error_steps = error = target - encoder
         kp = config.kp
         for effect in hooks["position_gain"]:
@@ -629,7 +669,7 @@ class ServoBank:
             cut = np.abs(limited) < np.abs(duty)
             np.multiply(np.add(self.overcurrent_s, dt, out=self.overcurrent_s), cut, out=self.overcurrent_s)
             duty = limited
-            if cut.any():
+            if np.count_nonzero(cut):
                 slope_duty = np.where(cut, 0.0, slope_duty)
         current = (duty * v_bus - emf) / resistance
         slope = kt / resistance * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
@@ -669,7 +709,7 @@ class ServoBank:
             self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
         elif self._check_overheat:
             self._unload_protected()
-        if hooks["limit_duty"] and config.any_overcurrent_cut and (self.overcurrent_s >= config.overcurrent_time_s).any():
+        if hooks["limit_duty"] and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
             self._unload_protected()
 
         if self.goal_written_any:
@@ -752,10 +792,10 @@ class ServoBank:
         """Write the Present_* registers of every servo from the current state (once per simulation instant)."""
         now = self.time_s
         if self.joint_state is not None:
-            now, q, qd = self.joint_state()
-            if self._sampled_at == now:
+            now = self.joint_stamp()
+            if self._sampled_at == now:  # e.g. the other servos of a SYNC_READ: sampled already
                 return
-            self.q, self.qd = q, qd
+            _, self.q, self.qd = self.joint_state()
         elif self._sampled_at == now:
             return
         self._sampled_at = now
@@ -765,31 +805,26 @@ class ServoBank:
         readings = self.readings()
         present = np.mod(np.rint(encoder - config.homing + sensors.position_noise_steps * draws[0]), STEPS_PER_REV)
         velocity = np.rint(self.qd * STEPS_PER_RAD + sensors.velocity_noise_steps_s * draws[1])
-        voltage = readings.voltage_v / VOLTAGE_LSB_V + sensors.voltage_noise_counts * draws[2]
-        temperature = readings.temperature_c + sensors.temperature_noise_c * draws[3]
-        current = readings.current_a / CURRENT_LSB_A + sensors.current_noise_counts * draws[4]
         target = np.where(np.isnan(self.target_steps), encoder, self.target_steps)
         moving = (np.abs(velocity) > MOVING_SPEED_STEPS_S) | (np.abs(config.goal_steps - target) > 1)
-        values = {
-            "Present_Position": present,
-            "Present_Velocity": np.clip(velocity, -32767, 32767),
-            "Present_Load": np.clip(np.rint(self.duty / LOAD_LSB), -1000, 1000),
-            "Present_Voltage": np.clip(np.rint(voltage), 0, 255),
-            "Present_Temperature": np.clip(np.rint(temperature), 0, 255),
-            "Present_Current": np.clip(np.rint(current), 0, 32767),
-            "Status": self.status(),
-            "Moving": moving,
-            "Goal_Position_2": np.mod(np.rint(target - config.homing), STEPS_PER_REV),
-        }
-        finite = self._physical()
-        for value in values.values():
-            finite &= np.isfinite(value)
+        values = np.stack([  # in SAMPLED order, each rounded and clipped to its register's range below
+            present,
+            velocity,
+            self.duty / LOAD_LSB,
+            readings.voltage_v / VOLTAGE_LSB_V + sensors.voltage_noise_counts * draws[2],
+            readings.temperature_c + sensors.temperature_noise_c * draws[3],
+            readings.current_a / CURRENT_LSB_A + sensors.current_noise_counts * draws[4],
+            self.status(),
+            moving,
+            np.mod(np.rint(target - config.homing), STEPS_PER_REV),
+        ])  # fmt: skip
+        values = np.minimum(np.maximum(np.rint(values), SAMPLED_LOW), SAMPLED_HIGH)
+        finite = self._physical() & np.isfinite(values).all(axis=0)
         if not finite.all():
             self._diverged(finite)
-        for name, value in values.items():
-            encode_column(self.tables, BY_NAME[name], np.where(finite, value, 0))
+        SAMPLED.encode(self.tables, np.where(finite, values, 0.0))
         released = (config.torque_mode == 0) & finite
-        if released.any():  # with torque off Goal_Position follows the joint
+        if np.count_nonzero(released):  # with torque off Goal_Position follows the joint
             encode_column(self.tables, BY_NAME["Goal_Position"], np.where(released, present, decode_column(
                 self.tables, BY_NAME["Goal_Position"]).reshape(self.shape)))
             config.goal_steps[:] = np.where(released, goal_steps(present, config.min_limit, config.max_limit, config.homing), config.goal_steps)
@@ -798,10 +833,9 @@ class ServoBank:
         """Servos whose state is still physical: finite, the bus between 0 V and well above its source, the
         windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation."""
         with np.errstate(invalid="ignore"):
-            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)
+            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
             return (
-                np.broadcast_to(bus, self.shape)
-                & (np.abs(self.winding_c) < 1000.0)
+                (np.abs(self.winding_c) < 1000.0) & bus
                 & (np.abs(self.case_c) < 1000.0)
                 & (np.abs(self.motor_current_a) < 1000.0)
                 & np.isfinite(self.q)
@@ -854,8 +888,8 @@ class ServoBank:
             # The write a control loop makes every tick: update the goal without re-reading the table.
             config = self._config
             config.goal_steps[env, servo] = goal_steps(
-                float(registers.get("Goal_Position")), config.min_limit[env, servo],
-                config.max_limit[env, servo], config.homing[env, servo],
+                float(registers.get("Goal_Position")), float(config.min_limit[env, servo]),
+                float(config.max_limit[env, servo]), float(config.homing[env, servo]),
             )  # fmt: skip
             self._goal_written(env, servo)
             return

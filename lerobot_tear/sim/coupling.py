@@ -69,6 +69,7 @@ class ServoCoupling:
         self.dofs = _index([int(model.jnt_dofadr[j]) for j in joint_ids])
         self.actuators = _index([_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators])
         self._dof_list = np.arange(model.nv)[self.dofs]
+        self._dof_ids = self._dof_list.tolist()
         shape = bank.shape
         self._q, self._qd, self._load = np.zeros(shape), np.zeros(shape), np.zeros(shape)
         self._constraint = np.zeros(shape)
@@ -80,7 +81,7 @@ class ServoCoupling:
         """Physics steps taken since the coupling was built (a stamp for the instant a sample reads)."""
         self.diverged = np.zeros(len(self.datas), dtype=bool)
         """Environments whose rigid-body state blew up (MuJoCo's divergence warnings)."""
-        bank.joint_state = self.joint_state
+        bank.joint_state, bank.joint_stamp = self.joint_state, self.stamp
 
     # --- state --------------------------------------------------------------------------------------------------
     def joint_state(self) -> tuple[float, np.ndarray, np.ndarray]:
@@ -90,7 +91,11 @@ class ServoCoupling:
         qpos, dofs = self.qpos, self.dofs
         for k, data in enumerate(self.datas):
             q[k], qd[k] = data.qpos[qpos], data.qvel[dofs]
-        return float(self.steps_taken), q, qd
+        return self.stamp(), q, qd
+
+    def stamp(self) -> float:
+        """The stamp `joint_state` returns now."""
+        return float(self.steps_taken)
 
     def restart(self) -> None:
         """The next physics step starts a servo update (after a reset or a jump of the state)."""
@@ -162,7 +167,7 @@ class ServoCoupling:
         friction = self._friction_rows[k]
         start, count = int(data.ne), int(data.nf)
         ids = data.efc_id[start : start + count]
-        if count == len(self._dof_list) and np.array_equal(ids, self._dof_list):
+        if count == len(self._dof_list) and ids.tolist() == self._dof_ids:
             friction[:] = data.efc_force[start : start + count]
         else:
             friction[:] = 0.0

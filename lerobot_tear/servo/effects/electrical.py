@@ -116,7 +116,7 @@ class SupplySag(Effect):
 
     def bus_voltage(self, v_bus: np.ndarray, bank: ServoBank) -> np.ndarray:
         conductance = bank.supply_conductance
-        if np.ndim(conductance) == 0 and conductance == 0.0:
+        if isinstance(conductance, (float, int)) and conductance == 0.0:  # a probe outside a running bank
             return v_bus - self.r_ohm * bank.supply_current_a
         r = self.r_ohm
         return (v_bus - r * (bank.supply_current_a - conductance * bank.v_bus)) / (1.0 + r * conductance)

@@ -65,7 +65,7 @@ class OverloadProtection(Effect):
         tripped = state.tripped
         np.logical_or(tripped, timer >= config.overload_time_s, out=tripped)
         np.logical_and(tripped, (config.unloading & UnloadBit.OVERLOAD) != 0, out=tripped)
-        if not tripped.any():
+        if not np.count_nonzero(tripped):
             return limit
         return np.where(tripped, np.minimum(limit, config.protective_duty), limit)
 

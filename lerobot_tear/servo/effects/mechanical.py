@@ -84,7 +84,7 @@ class GearEfficiency(Effect):
         motor = bank.motor_torque_nm
         no_load = limit + bank.viscous_nm_s_per_rad * np.abs(bank.qd)
         transmitted = np.copysign(np.maximum(np.abs(motor) - no_load, 0.0), motor)
-        if np.ndim(self.external_coeff) == 0 and self.external_coeff == 0.0:
+        if isinstance(self.external_coeff, float) and self.external_coeff == 0.0:  # a parameter: float or array
             return limit + self.motor_coeff * np.abs(transmitted)
         return limit + np.abs(self.motor_coeff * transmitted + self.external_coeff * bank.load_nm)
 
