@@ -224,6 +224,11 @@ class LoopConfig:
     def any_overcurrent_cut(self) -> bool:
         return self._any_overcurrent_cut
 
+    @property
+    def overload_armed(self) -> np.ndarray:
+        """Servos whose Unloading_Condition lets the overload protection act."""
+        return self._overload_armed
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "_all_driving", bool((self.torque_mode == 1).all()))
         object.__setattr__(self, "_negative_duty_limit", -self.duty_limit)
@@ -232,6 +237,7 @@ class LoopConfig:
         overcurrent = ((self.unloading & UnloadBit.OVERCURRENT) != 0) & armed
         object.__setattr__(self, "_overcurrent_cuts", overcurrent)
         object.__setattr__(self, "_any_overcurrent_cut", bool(overcurrent.any()))
+        object.__setattr__(self, "_overload_armed", (self.unloading & UnloadBit.OVERLOAD) != 0)
 
     @classmethod
     def read(cls, tables: np.ndarray, shape: tuple[int, int], model: ServoModel) -> LoopConfig:
@@ -521,8 +527,10 @@ class ServoBank:
             self.goal_written = np.zeros(shape, dtype=bool)
             self.goal_written_any = False
             self._fresh_targets = True
-            self._totals = np.zeros((self.n_envs, shape[1] + 1))
-            self._totals[:, 0] = shape[1] * self._idle_current
+            self._supply_terms = np.zeros((self.n_envs, 2, shape[1] + 1))
+            """Per arm, what the supply adds up each step: [idle current, each servo's sensed current] and
+            [0, each servo's d²/R]: both sums in one reduction."""
+            self._supply_terms[:, 0, 0] = shape[1] * self._idle_current
             self.v_bus = self._source_v.copy()
             self.supply_current_a = np.full((self.n_envs, 1), shape[1] * self._idle_current)
             self.supply_conductance = np.zeros((self.n_envs, 1))
@@ -672,19 +680,21 @@ class ServoBank:
             if np.count_nonzero(cut):
                 slope_duty = np.where(cut, 0.0, slope_duty)
         current = (duty * v_bus - emf) / resistance
-        slope = kt / resistance * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
+        slope = self._kt_per_ohm * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
         if not config.all_driving:
             current = np.where(config.closed, current, 0.0)
-            slope = np.where(config.closed, np.where(config.driving, slope, kt / resistance * self.back_emf_constant), 0.0)
+            slope = np.where(config.closed, np.where(config.driving, slope, self._kt_per_ohm * self.back_emf_constant), 0.0)
         torque = kt * current
         if hooks["transmit"]:
             for effect in hooks["transmit"]:
                 torque = effect.transmit(torque, self)
             slope = np.where(torque == 0.0, 0.0, slope)  # e.g. inside a backlash gap nothing reaches the joint
         self.duty, self.motor_current_a, self.motor_torque_nm = duty, current, torque
-        self.sensed_current_a = self._totals[:, 1:] = duty * current
-        self.supply_current_a = np.add.reduce(self._totals, axis=1, keepdims=True)  # in servo order, as the supply adds them
-        self.supply_conductance = np.add.reduce(duty * duty / resistance, axis=1, keepdims=True)  # dI/dV at this duty
+        terms = self._supply_terms
+        self.sensed_current_a = terms[:, 0, 1:] = duty * current
+        np.divide(duty * duty, resistance, out=terms[:, 1, 1:])
+        totals = np.add.reduce(terms, axis=2)  # in servo order, as the supply adds them
+        self.supply_current_a, self.supply_conductance = totals[:, :1], totals[:, 1:]  # dI/dV at this duty
 
         # friction: viscous first, then the budget (gear_efficiency reads the torque the motor makes and the
         # no-load losses); grease follows the case temperature of the last thermal update
@@ -694,7 +704,8 @@ class ServoBank:
         self.viscous_nm_s_per_rad = damping
         for effect in hooks["friction"]:
             friction = effect.friction(friction, self)
-        friction_w = (friction + damping * np.abs(qd)) * np.abs(qd)  # sliding: the budget is spent, as heat
+        joint_speed = np.abs(qd)
+        friction_w = (friction + damping * joint_speed) * joint_speed  # sliding: the budget is spent, as heat
 
         # heat: the network advances at the thermal rate, with the mean heat of the steps since
         joule_w, idle_w = current * current * resistance, v_bus * self._idle_current
@@ -741,6 +752,7 @@ class ServoBank:
         for effect in self._hooks["back_emf_constant"]:
             ke = effect.back_emf_constant(ke, self)
         self.resistance, self.torque_constant, self.back_emf_constant = resistance, kt, ke
+        self._kt_per_ohm = kt / resistance
 
     def encoder(self) -> np.ndarray:
         """Where each encoder reads its joint now [steps, unrounded, before Homing_Offset], through the hooks."""

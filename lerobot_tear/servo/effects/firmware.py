@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lerobot_tear.servo.control_table import StatusBit, UnloadBit
+from lerobot_tear.servo.control_table import StatusBit
 from lerobot_tear.servo.effect import Effect
 from lerobot_tear.servo.parameter import Parameter
 
@@ -64,7 +64,7 @@ class OverloadProtection(Effect):
         np.multiply(np.add(timer, bank.dt, out=timer), over, out=timer)  # time spent over the threshold
         tripped = state.tripped
         np.logical_or(tripped, timer >= config.overload_time_s, out=tripped)
-        np.logical_and(tripped, (config.unloading & UnloadBit.OVERLOAD) != 0, out=tripped)
+        np.logical_and(tripped, config.overload_armed, out=tripped)
         if not np.count_nonzero(tripped):
             return limit
         return np.where(tripped, np.minimum(limit, config.protective_duty), limit)
