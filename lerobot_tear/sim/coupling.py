@@ -69,6 +69,12 @@ class ServoCoupling:
         self.dofs = _index([int(model.jnt_dofadr[j]) for j in joint_ids])
         self.actuators = _index([_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators])
         self._dof_list = np.arange(model.nv)[self.dofs]
+        self._arrays = [
+            (data.qpos, data.qvel, data.qfrc_bias, data.qfrc_constraint, data.ctrl, data.qfrc_applied) for data in self.datas
+        ]
+        """Each MjData's arrays the coupling reads and writes: MuJoCo's arrays live as long as their MjData, and
+        fetching one from the bindings costs about as much as the arithmetic done on it."""
+        self._dof_frictionloss, self._dof_damping = model.dof_frictionloss, model.dof_damping
         self._dof_ids = self._dof_list.tolist()
         shape = bank.shape
         self._q, self._qd, self._load = np.zeros(shape), np.zeros(shape), np.zeros(shape)
@@ -89,8 +95,8 @@ class ServoCoupling:
         [n_envs, n_servos] (what a sensor sample reads between two servo updates)."""
         q, qd = np.empty(self.bank.shape), np.empty(self.bank.shape)
         qpos, dofs = self.qpos, self.dofs
-        for k, data in enumerate(self.datas):
-            q[k], qd[k] = data.qpos[qpos], data.qvel[dofs]
+        for k, (data_qpos, data_qvel, *_) in enumerate(self._arrays):
+            q[k], qd[k] = data_qpos[qpos], data_qvel[dofs]
         return self.stamp(), q, qd
 
     def stamp(self) -> float:
@@ -107,14 +113,15 @@ class ServoCoupling:
         model, datas, dofs = self.model, self.datas, self.dofs
         batch = len(datas) > 1
         frictionloss, damping = self._frictionloss, self._damping
+        model_frictionloss, model_damping = self._dof_frictionloss, self._dof_damping
         for _ in range(n):
             if self._phase == 0:
                 self._update()
             self._phase = (self._phase + 1) % self.servo_steps
             if batch:  # one model, each arm's own friction: write it before that arm's step
                 for k, data in enumerate(datas):
-                    model.dof_frictionloss[dofs] = frictionloss[k]
-                    model.dof_damping[dofs] = damping[k]
+                    model_frictionloss[dofs] = frictionloss[k]
+                    model_damping[dofs] = damping[k]
                     mujoco.mj_step(model, data)
             else:
                 mujoco.mj_step(model, datas[0])
@@ -138,9 +145,9 @@ class ServoCoupling:
         qpos, dofs, actuators = self.qpos, self.dofs, self.actuators
         q, qd, load, constraint = self._q, self._qd, self._load, self._constraint
         bank.sync()
-        for k, data in enumerate(datas):
-            q[k], qd[k], load[k] = data.qpos[qpos], data.qvel[dofs], data.qfrc_bias[dofs]
-            constraint[k] = data.qfrc_constraint[dofs]
+        for k, (data, (data_qpos, data_qvel, bias, data_constraint, _, _)) in enumerate(zip(datas, self._arrays)):
+            q[k], qd[k], load[k] = data_qpos[qpos], data_qvel[dofs], bias[dofs]
+            constraint[k] = data_constraint[dofs]
             constraint[k] -= self._friction_force(data, k)
         np.subtract(load, constraint, out=load)  # contacts and limits push on the gears like gravity does
         bank.q, bank.qd = q.copy(), qd.copy()  # what effects that push on the joints see
@@ -153,13 +160,13 @@ class ServoCoupling:
         ctrl = drive.torque_nm + slope * bank.qd
         np.add(drive.damping_nm_s_per_rad, slope, out=self._damping)
         self._frictionloss[:] = drive.friction_nm
-        for k, data in enumerate(datas):
-            data.ctrl[actuators] = ctrl[k]
+        for k, (_, _, _, _, data_ctrl, applied) in enumerate(self._arrays):
+            data_ctrl[actuators] = ctrl[k]
             if pushing:
-                data.qfrc_applied[dofs] = external[k]
+                applied[dofs] = external[k]
         if len(datas) == 1:
-            model.dof_frictionloss[dofs] = self._frictionloss[0]
-            model.dof_damping[dofs] = self._damping[0]
+            self._dof_frictionloss[dofs] = self._frictionloss[0]
+            self._dof_damping[dofs] = self._damping[0]
 
     def _friction_force(self, data: mujoco.MjData, k: int) -> np.ndarray:
         """The dof friction-loss part of `qfrc_constraint` on the servo joints (MuJoCo orders its constraint rows
