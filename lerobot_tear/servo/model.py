@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -360,9 +360,11 @@ class Readings:
         return Readings(self.current_a + current_a, self.voltage_v + voltage_v, self.temperature_c + temperature_c)
 
 
-@dataclass(frozen=True)
-class ServoDrive:
-    """What the servos apply to the rigid-body joints during the next physics step ([n_envs, n_servos])."""
+class ServoDrive(NamedTuple):
+    """What the servos apply to the rigid-body joints during the next physics step ([n_envs, n_servos]).
+
+    A named tuple: built once per servo update, where a frozen dataclass's construction costs several times more.
+    """
 
     torque_nm: np.ndarray
     """Motor torque reaching each joint through the gears."""
