@@ -3,10 +3,12 @@
     python benchmarks/bench_twin.py                        # ~10 minutes; prints a Markdown report
     python benchmarks/bench_twin.py --sim-seconds=30 --ticks=300 --replay-hours=0.25
     python benchmarks/bench_twin.py --baseline=none        # skip the baseline implementation
+    python benchmarks/bench_twin.py --before=9e18fac       # also the batched model before the speed work
 
 Speeds are ratios against a baseline in the same run: the servo model as it was at `--baseline` (default the
 last commit of the scalar, per-servo implementation), exported from git into a temporary folder and run in a
-subprocess on the same scenario.
+subprocess on the same scenario. `--before` adds a second reference (e.g. the batched model before a speed
+change), measured the same way for the single twin and the batch.
 
 1. Real-time factor of one twin with the full servo model at a 30 Hz control rate, pinned to one core,
    driving the default motion mix through the twin arm driver (lock-step), against the baseline and MuJoCo
@@ -85,13 +87,30 @@ def run_single(code_root: Path, seconds: float) -> dict[str, float]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+BATCH = """
+import json, os, sys
+os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+sys.path.insert(0, sys.argv[3])
+from bench_twin import batch_factor
+print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]))))
+"""
+
+
+def run_batch(code_root: Path, n_envs: int, seconds: float) -> dict[str, float]:
+    """`batch_factor` on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
+    env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
+    args = [sys.executable, "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent)]
+    out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def export_baseline(commit: str, folder: Path) -> Path:
     """The package as it was at `commit`, exported with `git archive` (the worktree is not touched)."""
-    archive = folder / "baseline.tar"
+    archive = folder / f"{commit}.tar"
     subprocess.run(["git", "-C", str(REPO), "archive", "--format=tar", "-o", str(archive), commit], check=True)
     with tarfile.open(archive) as tar:
-        tar.extractall(folder / "baseline", filter="data")
-    return folder / "baseline"
+        tar.extractall(folder / commit, filter="data")
+    return folder / commit
 
 
 def mujoco_alone(seconds: float) -> float:
@@ -239,6 +258,7 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=300)
     parser.add_argument("--replay-hours", type=float, default=1.0)
     parser.add_argument("--baseline", default=BASELINE, help="git commit of the baseline implementation, or 'none'")
+    parser.add_argument("--before", default=None, help="git commit of a second reference (single twin and batch)")
     args = parser.parse_args()
     print(f"Machine load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (figures are provisional "
           "unless the machine was otherwise idle)\n")
@@ -248,11 +268,16 @@ def main() -> None:
         baseline = None
         if args.baseline != "none":
             baseline = run_single(export_baseline(args.baseline, folder), args.sim_seconds)
+        before = before_batch = None
+        if args.before:
+            before_root = export_baseline(args.before, folder)
+            before = run_single(before_root, args.sim_seconds)
+            before_batch = run_batch(before_root, args.batch, args.sim_seconds / 4)
         single = run_single(REPO, args.sim_seconds)
+        batch = run_batch(REPO, args.batch, args.sim_seconds / 4)
         all_cores = os.sched_getaffinity(0)
-        os.sched_setaffinity(0, {min(all_cores)})  # one core for the in-process measurements
+        os.sched_setaffinity(0, {min(all_cores)})  # one core for the in-process measurement
         alone = mujoco_alone(args.sim_seconds)
-        batch = batch_factor(args.batch, args.sim_seconds / 4)
         os.sched_setaffinity(0, all_cores)
 
         print(f"## Twin speed (one core, {CONTROL_HZ} Hz control, default mix, {args.sim_seconds:.0f} simulated s)\n")
@@ -263,6 +288,9 @@ def main() -> None:
               f"| twin: MuJoCo + six STS3215 models + arm driver | {single['factor']:.1f} | {single['us_per_step']:.0f} | – |")  # fmt: skip
         if baseline:
             print(f"| baseline ({args.baseline}): scalar per-servo model | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        if before:
+            print(f"| before ({args.before}) | {before['factor']:.1f} | {before['us_per_step']:.0f} | "
+                  f"this one {single['factor'] / before['factor']:.2f}× faster |")
         print(f"| MuJoCo alone, same scene, no servo model | {alone:.1f} | {1e6 * 0.002 / alone:.0f} | – |")
         print()
         print(f"## Batch of {args.batch} twins (one core, each driven at {CONTROL_HZ} Hz with its own goals)\n")
@@ -273,6 +301,9 @@ def main() -> None:
               f"{batch['us_per_env_step']:.0f} | {ratio} |")
         if baseline:
             print(f"| baseline: {args.batch} single twins one after another | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        if before_batch:
+            print(f"| before ({args.before}): {args.batch} environments | {before_batch['aggregate_factor']:.1f} | "
+                  f"{before_batch['us_per_env_step']:.0f} | this one {batch['aggregate_factor'] / before_batch['aggregate_factor']:.2f}× faster |")
         print()
 
         replay = replay_times(hour_log(folder, args.replay_hours))
