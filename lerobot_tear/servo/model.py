@@ -279,7 +279,7 @@ class LoopConfig:
 
 def goal_steps(goal: Any, min_limit: Any, max_limit: Any, homing: Any) -> Any:
     """Goal in encoder steps: Goal_Position clamped to the position limits (when set), plus Homing_Offset."""
-    if isinstance(goal, float):  # one servo's goal write, a control loop's every tick: ~10x cheaper than numpy
+    if isinstance(goal, float):  # one servo's goal write (a control loop's, every tick): plain floats, no numpy scalars
         return (min(max_limit, max(min_limit, goal)) if min_limit < max_limit else goal) + homing
     clamped = np.where(min_limit < max_limit, np.minimum(max_limit, np.maximum(min_limit, goal)), goal)
     return clamped + homing
@@ -306,8 +306,8 @@ def encode_column(tables: np.ndarray, register: Register, values: np.ndarray) ->
 
 class RegisterColumns:
     """Several registers of every table row encoded in one go (what `encode_column` does for one): the
-    sensor sample writes nine registers of every servo per call, and one fancy-indexed store is ~10x
-    cheaper than nine column-by-column ones."""
+    sensor sample writes nine registers of every servo per call, in one indexed store instead of nine
+    column-by-column ones."""
 
     def __init__(self, registers: Sequence[Register]) -> None:
         self.registers = tuple(registers)
@@ -458,8 +458,8 @@ class ServoBank:
         stepped less often than its joints move (a simulator holding the servos' output over several physics steps
         sets it, with `joint_stamp`)."""
         self.joint_stamp: Callable[[], float] | None = None
-        """The stamp `joint_state` would return now, without reading the joints (a sample at an instant already
-        sampled then costs one call)."""
+        """The stamp `joint_state` would return now, without reading the joints (optional: with it, a sample at an
+        instant already sampled costs one call)."""
         self.refresh()
         self.reset()
 
@@ -806,10 +806,12 @@ class ServoBank:
         """Write the Present_* registers of every servo from the current state (once per simulation instant)."""
         now = self.time_s
         if self.joint_state is not None:
-            now = self.joint_stamp()
-            if self._sampled_at == now:  # e.g. the other servos of a SYNC_READ: sampled already
+            if self.joint_stamp is not None and self._sampled_at == self.joint_stamp():
+                return  # e.g. the other servos of one SYNC_READ: this instant is sampled already
+            now, q, qd = self.joint_state()
+            if self._sampled_at == now:
                 return
-            _, self.q, self.qd = self.joint_state()
+            self.q, self.qd = q, qd
         elif self._sampled_at == now:
             return
         self._sampled_at = now

@@ -1,5 +1,6 @@
 """The control table agrees with LeRobot's (names, addresses, sizes, sign bits) and encodes like the firmware."""
 
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
@@ -42,3 +43,20 @@ def test_values_that_do_not_fit_are_refused():
         encode_sign_magnitude(1024, 10)
     with pytest.raises(ValueError):
         encode_sign_magnitude(-1, None)
+
+
+def test_the_sampled_registers_are_stored_as_the_firmware_encodes_them_for_every_servo_at_once():
+    from lerobot_tear.servo.model import SAMPLED, TABLE_SIZE
+
+    tables = np.zeros((2, TABLE_SIZE), dtype=np.uint8)
+    values = np.zeros((len(SAMPLED.registers), 2))
+    named = {"Present_Position": (4095, 2048), "Present_Velocity": (-5, 300), "Present_Load": (-300, 1000),
+             "Present_Temperature": (41, 0), "Status": (0x24, 0), "Goal_Position_2": (7, 4000)}  # fmt: skip
+    for row, register in enumerate(SAMPLED.registers):
+        values[row] = named.get(register.name, (0, 0))
+    SAMPLED.encode(tables, values)
+    assert bytes(tables[0, 56:60]) == bytes([0xFF, 0x0F, 0x05, 0x80])  # 4095; −5 as sign-magnitude, bit 15
+    assert bytes(tables[0, 60:62]) == bytes([0x2C, 0x05])  # −300: 300 | 1 << 10
+    for servo, table in enumerate(tables):
+        for name, pair in named.items():
+            assert BY_NAME[name].decode(bytes(table)) == pair[servo], name
