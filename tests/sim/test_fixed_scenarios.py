@@ -1,8 +1,8 @@
 """Speed work must not change the numbers: three short fixed scenarios, pinned to what main produced.
 
-The reference arrays in `data/fixed_scenarios.npz` were produced by the servo model and twin of main at
-commit 9e18fac (before the speed-ups of the servo bank, the coupling and the sensor sampling), by running
-this module as a script. This is a regression guard, not a validation of the physics: it says an
+The reference arrays in `data/fixed_scenarios.npz` were produced by the servo model and twin of commit
+42b3524 (main at 9e18fac plus the Present_Load sign and the 12 V parameters, before the speed-ups of the
+servo bank, the coupling and the sensor sampling), by running this module as a script. This is a regression guard, not a validation of the physics: it says an
 implementation change left every output where it was (to float rounding, and to one register LSB where a
 reading sits on a rounding edge). A deliberate physics change (a parameter, an effect's law) changes these
 numbers too; then regenerate the file with the new physics and say so in the commit:
