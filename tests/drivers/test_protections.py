@@ -128,8 +128,9 @@ def test_pushing_the_arm_into_the_table_trips_overload_after_the_protection_time
     first_over, first_trip = times[over.argmax()], times[tripped.argmax()]
     assert 1.9 <= first_trip - first_over <= 2.1  # Protection_Time 200 × 10 ms, within a read interval
     assert np.all(tripped[tripped.argmax() :])  # latched while the arm keeps pushing
-    # The output is held at Protective_Torque 20 % while the trip lasts.
-    assert lift_load[tripped] == pytest.approx(np.full(tripped.sum(), 0.2), abs=0.0015)
+    # The output is held at Protective_Torque 20 % while the trip lasts; pushing toward higher positions, the
+    # STS3215 reports it negative (bit 10 set).
+    assert lift_load[tripped] == pytest.approx(np.full(tripped.sum(), -0.2), abs=0.0015)
     assert twin.servos.duty[0, LIFT] == pytest.approx(0.2)
     assert records[-1].position[LIFT] < 30.0  # on the table, far from the goal
     assert [int(r.status[ELBOW]) for r in records] == [0] * 30  # elbow never over 80 % for 2 s
@@ -160,11 +161,12 @@ def test_the_gripper_with_lerobots_limits_trips_at_a_quarter_duty_squeezing_its_
     records = [driver.read() for _ in range(25)]  # 2.5 s
     load = np.array([r.load[GRIPPER] for r in records])
     status = np.array([r.status[GRIPPER] for r in records])
-    # Max_Torque_Limit 500 caps the squeeze at half duty, twice the 25 % overload threshold.
-    assert load[3:19] == pytest.approx(np.full(16, -0.5))
+    # Max_Torque_Limit 500 caps the squeeze at half duty, twice the 25 % overload threshold (closing drives
+    # toward lower positions: the STS3215 reports that duty positive).
+    assert load[3:19] == pytest.approx(np.full(16, 0.5))
     assert set(status[:19]) == {0}  # up to 1.9 s
     assert set(status[21:]) == {StatusBit.OVERLOAD}  # from 2.1 s on
-    assert load[21:] == pytest.approx(np.full(4, -0.2))  # Protective_Torque 20 %
+    assert load[21:] == pytest.approx(np.full(4, 0.2))  # Protective_Torque 20 %
     assert set(records[-1].status[:GRIPPER]) == {0}
 
     gripper.write_value("Torque_Enable", 0)
