@@ -37,18 +37,19 @@ TABLE_TOP_GEOM = "table_top"
 TASK_DESCRIPTION = "Pick up the red cube and lift it off the table."
 
 
-def place_cube(twin: So101Twin, cube: CubePose) -> None:
-    """Put the scene's cube at `cube`, at rest (its free joint `cube`); the next physics step sees it there."""
-    model, data = twin.model, twin.data
+def place_cube(twin: So101Twin, cube: CubePose, env: int = 0) -> None:
+    """Put the scene's cube of environment `env` at `cube`, at rest (its free joint `cube`); the next physics
+    step sees it there."""
+    model, data = twin.model, twin.datas[env]
     joint = model.joint(CUBE_BODY)
     data.qpos[joint.qposadr[0] : joint.qposadr[0] + 7] = np.concatenate([cube.position, cube.quaternion])
     data.qvel[joint.dofadr[0] : joint.dofadr[0] + 6] = 0.0
     mujoco.mj_forward(model, data)
 
 
-def cube_pose(twin: So101Twin) -> CubePose:
-    """Where the scene's cube is now."""
-    body = twin.data.body(CUBE_BODY)
+def cube_pose(twin: So101Twin, env: int = 0) -> CubePose:
+    """Where the scene's cube of environment `env` is now."""
+    body = twin.datas[env].body(CUBE_BODY)
     return CubePose(body.xpos.copy(), body.xquat.copy())
 
 

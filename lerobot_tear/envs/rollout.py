@@ -1,4 +1,5 @@
-"""Run the scripted expert (or a replay of its goals) through the lift env and summarise its success rate.
+"""Run the scripted expert (or a replay of its goals) through the lift env, one episode at a time or a
+batch of them together (`run_expert_batch`), and summarise its success rate.
 
 What `scripts/measure_lift_expert.py` and the tests use to measure the expert on cool and heated arms; the
 evaluation of learned policies goes through LeRobot's `lerobot-eval` (or the project's evaluation) instead.
@@ -8,13 +9,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from lerobot_tear.envs.expert import LiftExpert
 from lerobot_tear.envs.lift import So101LiftEnv
+from lerobot_tear.envs.lift_batch import EpisodeStart, So101LiftBatch
 from lerobot_tear.envs.task import HORIZON_TICKS
+from lerobot_tear.so101 import JOINTS
+from lerobot_tear.telemetry.record import TelemetryRecord
 
 
 @dataclass(frozen=True)
@@ -45,12 +49,36 @@ def run_expert_episode(
     observation, info = env.reset(seed=seed)
     expert.reset()
     goals = []
-    outcome = _Watch(env, info)
+    outcome = _Watch(env.record, info["cube_height_m"])
     while not outcome.success and outcome.ticks < horizon:
         goals.append(expert.act(observation))
         observation, _, _, _, info = env.step(goals[-1])
-        outcome.tick(env, info)
+        outcome.tick(env.record, info["is_success"], info["cube_height_m"])
     return outcome.result(seed, expert.failure), np.array(goals)
+
+
+def run_expert_batch(
+    batch: So101LiftBatch, starts: Sequence[int | EpisodeStart], expert: LiftExpert | None = None
+) -> list[EpisodeOutcome]:
+    """One episode of the scripted expert per entry of `starts`, stepped together on `batch` until every
+    episode has succeeded or reached the batch's horizon: what `run_expert_episode` gives for each seed.
+
+    Each episode gets its own expert (experts keep per-episode state), sharing `expert`'s planner and
+    settings."""
+    template = expert or LiftExpert(fps=float(batch.fps))
+    observation, info = batch.reset(starts)
+    experts = [replace(template) for _ in range(batch.n_envs)]  # replace() runs __post_init__: a fresh reset
+    watches = [_Watch(record, height) for record, height in zip(batch.records, info["cube_height_m"])]
+    goals = np.zeros((batch.n_envs, len(JOINTS)))
+    while not batch.done.all():
+        running = np.flatnonzero(~batch.done)
+        for env in running:
+            goals[env] = experts[env](observation["agent_pos"][env], observation["environment_state"][env])
+        observation, _, _, _, info = batch.step(goals)
+        for env in running:
+            watches[env].tick(batch.records[env], info["is_success"][env], info["cube_height_m"][env])
+    seeds = [start.seed if isinstance(start, EpisodeStart) else int(start) for start in starts]
+    return [watch.result(seed, e.failure) for watch, seed, e in zip(watches, seeds, experts)]
 
 
 def replay_goals(
@@ -62,27 +90,27 @@ def replay_goals(
     if len(goals) == 0:
         raise ValueError("goals must hold at least one goal to replay")
     _, info = env.reset(seed=seed)
-    outcome = _Watch(env, info)
+    outcome = _Watch(env.record, info["cube_height_m"])
     while not outcome.success and outcome.ticks < horizon:
         _, _, _, _, info = env.step(goals[min(outcome.ticks, len(goals) - 1)])
-        outcome.tick(env, info)
+        outcome.tick(env.record, info["is_success"], info["cube_height_m"])
     return outcome.result(seed, None)
 
 
 class _Watch:
-    """Accumulates an episode's outcome tick by tick."""
+    """Accumulates an episode's outcome tick by tick, from the arm's reading and the cube's height."""
 
-    def __init__(self, env: So101LiftEnv, info: dict) -> None:
+    def __init__(self, record: TelemetryRecord, cube_height_m: float) -> None:
         self.success, self.ticks = False, 0
-        self.highest = info["cube_height_m"]
-        self.hottest, self.lowest = float(env.record.temperature.max()), float(env.record.voltage.min())
+        self.highest = float(cube_height_m)
+        self.hottest, self.lowest = float(record.temperature.max()), float(record.voltage.min())
 
-    def tick(self, env: So101LiftEnv, info: dict) -> None:
+    def tick(self, record: TelemetryRecord, success: bool, cube_height_m: float) -> None:
         self.ticks += 1
-        self.success = bool(info["is_success"])
-        self.highest = max(self.highest, info["cube_height_m"])
-        self.hottest = max(self.hottest, float(env.record.temperature.max()))
-        self.lowest = min(self.lowest, float(env.record.voltage.min()))
+        self.success = bool(success)
+        self.highest = max(self.highest, float(cube_height_m))
+        self.hottest = max(self.hottest, float(record.temperature.max()))
+        self.lowest = min(self.lowest, float(record.voltage.min()))
 
     def result(self, seed: int, failure: str | None) -> EpisodeOutcome:
         return EpisodeOutcome(

@@ -538,6 +538,13 @@ class ServoBank:
         config.goal_steps[env] = goal_steps(present, config.min_limit[env], config.max_limit[env], config.homing[env])
         self.target_steps[env], self.profile_speed[env] = steps, 0.0
 
+    def set_source_voltage(self, env: int, volts: float) -> None:
+        """Put one environment's servos on a supply of `volts` [V] (a batch of arms on different supplies;
+        `supply_v` stays the batch's default). Call `reset(env)` after it to start that environment's servos
+        at their idle temperature on this supply, as a bank built with it would."""
+        self._source_v[env] = volts
+        self.v_bus[env] = volts
+
     def set_temperatures(self, env: int, case_c: np.ndarray, winding_c: np.ndarray | None = None) -> None:
         """Start one environment's servos at these temperatures [°C] (the winding at the case's unless given)."""
         self.case_c[env] = case_c

@@ -40,7 +40,9 @@ from lerobot_tear.validation import check_number
 PAYLOAD_RETRY_S = Payload.retry_s
 """Simulated time between the payload's own tries to tie its thread while the pose keeps it out of reach."""
 
-__all__ = ["PAYLOAD_RETRY_S", "PayloadOutOfReach", "SimulationDiverged", "So101Twin", "TwinConfig"]
+__all__ = [
+    "PAYLOAD_RETRY_S", "PayloadOutOfReach", "SimulationDiverged", "So101Twin", "TwinConfig", "TwinEnvironment"
+]  # fmt: skip
 
 
 @dataclass
@@ -175,6 +177,12 @@ class So101Twin:
     def devices_of(self, env: int) -> list[RegisterDevice]:
         """Bus devices of one environment's servos."""
         return [RegisterDevice(r, lock=self.lock, refresh=self.sample) for r in self.servos.tables_of(env)]
+
+    def environment(self, env: int) -> TwinEnvironment:
+        """One environment of the batch as a single arm, for a `TwinArmDriver` of its own."""
+        if not 0 <= env < self.n_envs:
+            raise IndexError(f"environment {env} of a twin with {self.n_envs}")
+        return TwinEnvironment(self, env)
 
     @property
     def dt(self) -> float:
@@ -324,6 +332,28 @@ class So101Twin:
         if body < 0:
             raise ValueError(f"scene has no body {name!r}")
         return self.datas[env].xpos[body].copy()
+
+
+class TwinEnvironment:
+    """One environment of a batched twin as an arm driver sees a twin: its servos' bus devices and joint
+    angles, the batch's clock and lock. Drivers never advance time; the batch steps every environment."""
+
+    def __init__(self, twin: So101Twin, env: int) -> None:
+        self.twin, self.env = twin, env
+        self.devices = twin.devices_of(env)
+        self.lock = twin.lock
+
+    @property
+    def time(self) -> float:
+        return self.twin.time
+
+    @property
+    def dt(self) -> float:
+        return self.twin.dt
+
+    def joint_positions(self) -> np.ndarray:
+        """This environment's joint angles [rad] in `JOINTS` order."""
+        return self.twin.joint_positions(self.env)
 
 
 class _TwinArm:
