@@ -3,7 +3,8 @@
 `record_variants(config, variants, out_dir)` writes one telemetry log per variant, exactly what
 `lerobot-tear sim-record` with that variant's `--effects` (and starting temperature) writes, in one run: the
 twin steps every variant's arm together (`So101Twin(n_envs=K)`), each reads and writes its servos through
-its own `TwinArmDriver`, and the scenario's commands (computed once, on environment 0) go to all of them.
+its own `TwinArmDriver` (on `twin.environment(env)`), and the scenario's commands (computed once, on
+environment 0) go to all of them.
 It is how the model-gap tests make a dataset per hidden effect without K separate simulations.
 
 Variants differ in parameter values only: every effect a variant switches on must be on in all of them
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from lerobot_tear.control.clock import LockstepClock
 from lerobot_tear.drivers.twin import TwinArmDriver
 from lerobot_tear.servo.calibrated import build_servo_model
 from lerobot_tear.servo.model import ServoModel
@@ -38,28 +40,6 @@ class Variant:
     effects: str = ""
     initial_temperature_c: float | None = None
     """Starting servo temperature [°C]; default the session's (`--initial_temperature_c`, else idle)."""
-
-
-class _EnvironmentView:
-    """One environment of a batched twin as a `TwinArmDriver` sees a twin: its devices, the shared clock and
-    lock; only environment 0's driver steps the batch (the others' reads follow it within the same tick)."""
-
-    def __init__(self, twin: So101Twin, env: int) -> None:
-        self._twin, self._env = twin, env
-        self.devices = twin.devices_of(env)
-        self.lock = twin.lock
-
-    @property
-    def time(self) -> float:
-        return self._twin.time
-
-    @property
-    def dt(self) -> float:
-        return self._twin.dt
-
-    def step(self, n: int = 1) -> None:
-        if self._env == 0:
-            self._twin.step(n)
 
 
 def record_variants(
@@ -89,7 +69,7 @@ def record_variants(
         start = variants[name].initial_temperature_c
         if start is not None:
             twin.servos.set_temperatures(env, np.full(twin.servos.shape[1], float(start)))
-    drivers = [TwinArmDriver(_EnvironmentView(twin, env), control_dt=1.0 / config.fps) for env in range(len(names))]
+    drivers = [TwinArmDriver(twin.environment(env)) for env in range(len(names))]
     metadata = LogMetadata(
         ambient_temperature_c=config.ambient_c, servo_variant=model.variant.name, supply_voltage_v=twin.servos.supply_v
     )
@@ -98,10 +78,13 @@ def record_variants(
         for driver in drivers:
             driver.connect()
         script = Script(config.scenario, twin, np.random.default_rng(config.seed))
+        clock = LockstepClock(twin, 1.0 / config.fps)  # drivers never advance time: the clock steps the batch
+        clock.start()
         episode, frame_index = 0, 0
         frames = round(config.duration * config.fps)
         for _ in tqdm(range(frames), desc=f"simulating {len(names)} variants", unit="tick", disable=not progress,
                       mininterval=0.5):  # fmt: skip
+            clock.tick()
             records = [driver.read() for driver in drivers]
             command = script.command(records[0].timestamp)
             if script.episode != episode:
