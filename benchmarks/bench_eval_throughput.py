@@ -120,7 +120,8 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|")
     for name, (_, wall, cpu) in runs.items():
         rate, per_wall_minute = args.episodes / (cpu / 60), args.episodes / (wall / 60)
-        print(f"| {name} | {wall:.1f} | {cpu:.1f} | {rate:.1f} | {rate / base_rate:.2f}x | {per_wall_minute:.1f} |")
+        ratio = rate / base_rate
+        print(f"| {name} | {wall:.1f} | {cpu:.1f} | {rate:.1f} | {ratio:.2f}x | {per_wall_minute:.1f} |")
 
 
 if __name__ == "__main__":
