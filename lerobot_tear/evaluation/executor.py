@@ -175,6 +175,11 @@ def _check_names(jobs: Sequence[Job]) -> None:
         seen.add(job.name)
 
 
+def _check_workers(workers: int, what: str) -> None:
+    if not (isinstance(workers, int) and workers >= 0):
+        raise ValueError(f"executor.workers must be 0 (one per core) or a number of {what}, got {workers!r}")
+
+
 def _run_marked(job: Job, marker: str) -> Any:
     """Runs `job` in a pool worker, first leaving `marker` so that the parent knows the job had started
     if the worker dies."""
@@ -195,10 +200,7 @@ class LocalExecutorConfig(ExecutorConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not (isinstance(self.workers, int) and self.workers >= 0):
-            raise ValueError(
-                f"executor.workers must be 0 (one per core) or a number of processes, got {self.workers!r}"
-            )
+        _check_workers(self.workers, "processes")
 
     @property
     def processes(self) -> int:
@@ -306,10 +308,7 @@ class RayExecutorConfig(ExecutorConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if not (isinstance(self.workers, int) and self.workers >= 0):
-            raise ValueError(
-                f"executor.workers must be 0 (one per core) or a number of CPUs, got {self.workers!r}"
-            )
+        _check_workers(self.workers, "CPUs")
         if self.address is not None and self.workers:
             raise ValueError(
                 f"executor.workers sets the CPUs of a local Ray instance; the cluster at {self.address!r} "
@@ -323,7 +322,13 @@ class RayExecutorConfig(ExecutorConfig):
             if self.address is None:
                 start_local_ray(self.workers)
             else:
-                ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
+                try:
+                    ray.init(address=self.address, log_to_driver=False, logging_level=logging.WARNING)
+                except ConnectionError as error:
+                    raise ConnectionError(
+                        f"no Ray cluster answers at --executor.address={self.address}: start one (`ray start "
+                        "--head` on its head node) or drop --executor.address to run on a new local instance"
+                    ) from error
         try:
             _run_tasks(ray, jobs, ledger)
         finally:
