@@ -23,7 +23,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from lerobot_tear.servo.control_table import (
     BY_NAME,
     CURRENT_LSB_A,
     LOAD_LSB,
+    PRESENT_LOAD_SIGN,
     STEPS_PER_REV,
     TABLE_SIZE,
     VOLTAGE_LSB_V,
@@ -224,6 +225,11 @@ class LoopConfig:
     def any_overcurrent_cut(self) -> bool:
         return self._any_overcurrent_cut
 
+    @property
+    def overload_armed(self) -> np.ndarray:
+        """Servos whose Unloading_Condition lets the overload protection act."""
+        return self._overload_armed
+
     def __post_init__(self) -> None:
         object.__setattr__(self, "_all_driving", bool((self.torque_mode == 1).all()))
         object.__setattr__(self, "_negative_duty_limit", -self.duty_limit)
@@ -232,6 +238,7 @@ class LoopConfig:
         overcurrent = ((self.unloading & UnloadBit.OVERCURRENT) != 0) & armed
         object.__setattr__(self, "_overcurrent_cuts", overcurrent)
         object.__setattr__(self, "_any_overcurrent_cut", bool(overcurrent.any()))
+        object.__setattr__(self, "_overload_armed", (self.unloading & UnloadBit.OVERLOAD) != 0)
 
     @classmethod
     def read(cls, tables: np.ndarray, shape: tuple[int, int], model: ServoModel) -> LoopConfig:
@@ -273,6 +280,8 @@ class LoopConfig:
 
 def goal_steps(goal: Any, min_limit: Any, max_limit: Any, homing: Any) -> Any:
     """Goal in encoder steps: Goal_Position clamped to the position limits (when set), plus Homing_Offset."""
+    if isinstance(goal, float):  # one servo's goal write (a control loop's, every tick): plain floats, no numpy scalars
+        return (min(max_limit, max(min_limit, goal)) if min_limit < max_limit else goal) + homing
     clamped = np.where(min_limit < max_limit, np.minimum(max_limit, np.maximum(min_limit, goal)), goal)
     return clamped + homing
 
@@ -296,11 +305,43 @@ def encode_column(tables: np.ndarray, register: Register, values: np.ndarray) ->
         tables[:, register.address + byte] = (values >> (8 * byte)) & 0xFF
 
 
+class RegisterColumns:
+    """Several registers of every table row encoded in one go (what `encode_column` does for one): the
+    sensor sample writes nine registers of every servo per call, in one indexed store instead of nine
+    column-by-column ones."""
+
+    def __init__(self, registers: Sequence[Register]) -> None:
+        self.registers = tuple(registers)
+        self._columns = np.array([r.address + b for r in self.registers for b in range(r.size)])
+        self._rows = np.array([i for i, r in enumerate(self.registers) for _ in range(r.size)])
+        self._shifts = np.array([8 * b for r in self.registers for b in range(r.size)])[:, None]
+        sign_bits = [0 if r.sign_bit is None else 1 << r.sign_bit for r in self.registers]
+        self._sign = np.array(sign_bits, dtype=np.int64)[:, None]
+        self._signed = self._sign != 0
+
+    def encode(self, tables: np.ndarray, values: np.ndarray) -> None:
+        """Store integers (already in range; `values[i]` for register i, any shape of one value per row)."""
+        values = values.astype(np.int64).reshape(len(self.registers), -1)
+        values = np.where(self._signed & (values < 0), -values | self._sign, values)  # sign-magnitude
+        tables[:, self._columns] = ((values[self._rows] >> self._shifts) & 0xFF).T
+
+
+SAMPLED = RegisterColumns([BY_NAME[name] for name in (
+    "Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",
+    "Present_Current", "Status", "Moving", "Goal_Position_2",
+)])  # fmt: skip
+"""The registers a sensor sample writes, in the order `ServoBank.sample` computes them."""
+SAMPLED_LOW = np.array([-np.inf, -32767, -1000, 0, 0, 0, -np.inf, -np.inf, -np.inf])[:, None, None]
+SAMPLED_HIGH = np.array([np.inf, 32767, 1000, 255, 255, 32767, np.inf, np.inf, np.inf])[:, None, None]
+"""Each sampled register's range (the position and the profiled target wrap instead, Status and Moving are
+bits)."""
+
+
 def _full(value: Any, shape: tuple[int, int]) -> np.ndarray:
     """`value` as a [n_envs, n_servos] array; one shared by every arm stays a broadcast view (stride 0 over arms)."""
     if isinstance(value, np.ndarray) and value.shape == shape:
         return value
-    if np.ndim(value) == 0:  # the common case, built directly (np.broadcast_to costs ~10 µs)
+    if isinstance(value, (float, int)) or np.ndim(value) == 0:  # the common case, built directly (np.broadcast_to costs ~10 µs)
         return np.ndarray(shape, dtype=float, buffer=np.array([float(value)]), strides=(0, 0))
     return np.broadcast_to(value, shape)
 
@@ -320,9 +361,11 @@ class Readings:
         return Readings(self.current_a + current_a, self.voltage_v + voltage_v, self.temperature_c + temperature_c)
 
 
-@dataclass(frozen=True)
-class ServoDrive:
-    """What the servos apply to the rigid-body joints during the next physics step ([n_envs, n_servos])."""
+class ServoDrive(NamedTuple):
+    """What the servos apply to the rigid-body joints during the next physics step ([n_envs, n_servos]).
+
+    A named tuple: built once per servo update, where a frozen dataclass's construction costs several times more.
+    """
 
     torque_nm: np.ndarray
     """Motor torque reaching each joint through the gears."""
@@ -414,7 +457,10 @@ class ServoBank:
         self.joint_state: Callable[[], tuple[float, np.ndarray, np.ndarray]] | None = None
         """Where a sensor sample reads a stamp of the instant and the joints' angles and speeds now, when the bank is
         stepped less often than its joints move (a simulator holding the servos' output over several physics steps
-        sets it)."""
+        sets it, with `joint_stamp`)."""
+        self.joint_stamp: Callable[[], float] | None = None
+        """The stamp `joint_state` would return now, without reading the joints (optional: with it, a sample at an
+        instant already sampled costs one call)."""
         self.refresh()
         self.reset()
 
@@ -484,8 +530,10 @@ class ServoBank:
             self.goal_written = np.zeros(shape, dtype=bool)
             self.goal_written_any = False
             self._fresh_targets = True
-            self._totals = np.zeros((self.n_envs, shape[1] + 1))
-            self._totals[:, 0] = shape[1] * self._idle_current
+            self._supply_terms = np.zeros((self.n_envs, 2, shape[1] + 1))
+            """Per arm, what the supply adds up each step: [idle current, each servo's sensed current] and
+            [0, each servo's d²/R]: both sums in one reduction."""
+            self._supply_terms[:, 0, 0] = shape[1] * self._idle_current
             self.v_bus = self._source_v.copy()
             self.supply_current_a = np.full((self.n_envs, 1), shape[1] * self._idle_current)
             self.supply_conductance = np.zeros((self.n_envs, 1))
@@ -597,10 +645,13 @@ class ServoBank:
         moving = (goal != target) | (speed != 0.0)
         if hooks["goal"]:
             moving &= ~np.isnan(goal)
-        if moving.any():
+        if np.count_nonzero(moving):
             advanced, speed = self.model.firmware.advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, dt)
-            self.target_steps = target = np.where(moving, advanced, target)
-            self.profile_speed = np.where(moving, speed, self.profile_speed)
+            if hooks["goal"]:  # a goal not yet due (NaN) leaves its servo's profile where it is
+                advanced, speed = np.where(moving, advanced, target), np.where(moving, speed, self.profile_speed)
+            # (otherwise every goal is finite, and the profile leaves a servo at rest on its goal as it is)
+            self.target_steps = target = advanced
+            self.profile_speed = speed
         self.error_steps = error = target - encoder
         kp = config.kp
         for effect in hooks["position_gain"]:
@@ -636,22 +687,24 @@ class ServoBank:
             cut = np.abs(limited) < np.abs(duty)
             np.multiply(np.add(self.overcurrent_s, dt, out=self.overcurrent_s), cut, out=self.overcurrent_s)
             duty = limited
-            if cut.any():
+            if np.count_nonzero(cut):
                 slope_duty = np.where(cut, 0.0, slope_duty)
         current = (duty * v_bus - emf) / resistance
-        slope = kt / resistance * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
+        slope = self._kt_per_ohm * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
         if not config.all_driving:
             current = np.where(config.closed, current, 0.0)
-            slope = np.where(config.closed, np.where(config.driving, slope, kt / resistance * self.back_emf_constant), 0.0)
+            slope = np.where(config.closed, np.where(config.driving, slope, self._kt_per_ohm * self.back_emf_constant), 0.0)
         torque = kt * current
         if hooks["transmit"]:
             for effect in hooks["transmit"]:
                 torque = effect.transmit(torque, self)
             slope = np.where(torque == 0.0, 0.0, slope)  # e.g. inside a backlash gap nothing reaches the joint
         self.duty, self.motor_current_a, self.motor_torque_nm = duty, current, torque
-        self.sensed_current_a = self._totals[:, 1:] = duty * current
-        self.supply_current_a = np.add.reduce(self._totals, axis=1, keepdims=True)  # in servo order, as the supply adds them
-        self.supply_conductance = np.add.reduce(duty * duty / resistance, axis=1, keepdims=True)  # dI/dV at this duty
+        terms = self._supply_terms
+        self.sensed_current_a = terms[:, 0, 1:] = duty * current
+        np.divide(duty * duty, resistance, out=terms[:, 1, 1:])
+        totals = np.add.reduce(terms, axis=2)  # in servo order, as the supply adds them
+        self.supply_current_a, self.supply_conductance = totals[:, :1], totals[:, 1:]  # dI/dV at this duty
 
         # friction: viscous first, then the budget (gear_efficiency reads the torque the motor makes and the
         # no-load losses); grease follows the case temperature of the last thermal update
@@ -661,7 +714,8 @@ class ServoBank:
         self.viscous_nm_s_per_rad = damping
         for effect in hooks["friction"]:
             friction = effect.friction(friction, self)
-        friction_w = (friction + damping * np.abs(qd)) * np.abs(qd)  # sliding: the budget is spent, as heat
+        joint_speed = np.abs(qd)
+        friction_w = (friction + damping * joint_speed) * joint_speed  # sliding: the budget is spent, as heat
 
         # heat: the network advances at the thermal rate, with the mean heat of the steps since
         joule_w, idle_w = current * current * resistance, v_bus * self._idle_current
@@ -676,7 +730,7 @@ class ServoBank:
             self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
         elif self._check_overheat:
             self._unload_protected()
-        if hooks["limit_duty"] and config.any_overcurrent_cut and (self.overcurrent_s >= config.overcurrent_time_s).any():
+        if hooks["limit_duty"] and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
             self._unload_protected()
 
         if self.goal_written_any:
@@ -708,6 +762,7 @@ class ServoBank:
         for effect in self._hooks["back_emf_constant"]:
             ke = effect.back_emf_constant(ke, self)
         self.resistance, self.torque_constant, self.back_emf_constant = resistance, kt, ke
+        self._kt_per_ohm = kt / resistance
 
     def encoder(self) -> np.ndarray:
         """Where each encoder reads its joint now [steps, unrounded, before Homing_Offset], through the hooks."""
@@ -759,6 +814,8 @@ class ServoBank:
         """Write the Present_* registers of every servo from the current state (once per simulation instant)."""
         now = self.time_s
         if self.joint_state is not None:
+            if self.joint_stamp is not None and self._sampled_at == self.joint_stamp():
+                return  # e.g. the other servos of one SYNC_READ: this instant is sampled already
             now, q, qd = self.joint_state()
             if self._sampled_at == now:
                 return
@@ -772,31 +829,26 @@ class ServoBank:
         readings = self.readings()
         present = np.mod(np.rint(encoder - config.homing + sensors.position_noise_steps * draws[0]), STEPS_PER_REV)
         velocity = np.rint(self.qd * STEPS_PER_RAD + sensors.velocity_noise_steps_s * draws[1])
-        voltage = readings.voltage_v / VOLTAGE_LSB_V + sensors.voltage_noise_counts * draws[2]
-        temperature = readings.temperature_c + sensors.temperature_noise_c * draws[3]
-        current = readings.current_a / CURRENT_LSB_A + sensors.current_noise_counts * draws[4]
         target = np.where(np.isnan(self.target_steps), encoder, self.target_steps)
         moving = (np.abs(velocity) > MOVING_SPEED_STEPS_S) | (np.abs(config.goal_steps - target) > 1)
-        values = {
-            "Present_Position": present,
-            "Present_Velocity": np.clip(velocity, -32767, 32767),
-            "Present_Load": np.clip(np.rint(self.duty / LOAD_LSB), -1000, 1000),
-            "Present_Voltage": np.clip(np.rint(voltage), 0, 255),
-            "Present_Temperature": np.clip(np.rint(temperature), 0, 255),
-            "Present_Current": np.clip(np.rint(current), 0, 32767),
-            "Status": self.status(),
-            "Moving": moving,
-            "Goal_Position_2": np.mod(np.rint(target - config.homing), STEPS_PER_REV),
-        }
-        finite = self._physical()
-        for value in values.values():
-            finite &= np.isfinite(value)
+        values = np.stack([  # in SAMPLED order, each rounded and clipped to its register's range below
+            present,
+            velocity,
+            PRESENT_LOAD_SIGN * self.duty / LOAD_LSB,
+            readings.voltage_v / VOLTAGE_LSB_V + sensors.voltage_noise_counts * draws[2],
+            readings.temperature_c + sensors.temperature_noise_c * draws[3],
+            readings.current_a / CURRENT_LSB_A + sensors.current_noise_counts * draws[4],
+            self.status(),
+            moving,
+            np.mod(np.rint(target - config.homing), STEPS_PER_REV),
+        ])  # fmt: skip
+        values = np.minimum(np.maximum(np.rint(values), SAMPLED_LOW), SAMPLED_HIGH)
+        finite = self._physical() & np.isfinite(values).all(axis=0)
         if not finite.all():
             self._diverged(finite)
-        for name, value in values.items():
-            encode_column(self.tables, BY_NAME[name], np.where(finite, value, 0))
+        SAMPLED.encode(self.tables, np.where(finite, values, 0.0))
         released = (config.torque_mode == 0) & finite
-        if released.any():  # with torque off Goal_Position follows the joint
+        if np.count_nonzero(released):  # with torque off Goal_Position follows the joint
             encode_column(self.tables, BY_NAME["Goal_Position"], np.where(released, present, decode_column(
                 self.tables, BY_NAME["Goal_Position"]).reshape(self.shape)))
             config.goal_steps[:] = np.where(released, goal_steps(present, config.min_limit, config.max_limit, config.homing), config.goal_steps)
@@ -805,10 +857,9 @@ class ServoBank:
         """Servos whose state is still physical: finite, the bus between 0 V and well above its source, the
         windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation."""
         with np.errstate(invalid="ignore"):
-            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)
+            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
             return (
-                np.broadcast_to(bus, self.shape)
-                & (np.abs(self.winding_c) < 1000.0)
+                (np.abs(self.winding_c) < 1000.0) & bus
                 & (np.abs(self.case_c) < 1000.0)
                 & (np.abs(self.motor_current_a) < 1000.0)
                 & np.isfinite(self.q)
@@ -861,8 +912,8 @@ class ServoBank:
             # The write a control loop makes every tick: update the goal without re-reading the table.
             config = self._config
             config.goal_steps[env, servo] = goal_steps(
-                float(registers.get("Goal_Position")), config.min_limit[env, servo],
-                config.max_limit[env, servo], config.homing[env, servo],
+                float(registers.get("Goal_Position")), float(config.min_limit[env, servo]),
+                float(config.max_limit[env, servo]), float(config.homing[env, servo]),
             )  # fmt: skip
             self._goal_written(env, servo)
             return
