@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "gap": ("lerobot_tear.cli.gap", "name the effect the twin misses in measured telemetry, fit it, show the gap shrink"),
     "trial": ("lerobot_tear.cli.trial", "heated trials of base and TeAR (the paper's SO-101 protocol, Table V)"),
     "forecast": ("lerobot_tear.cli.forecast", "when each servo reaches its thermal limit, replayed over a log"),
+    "eval": ("lerobot_tear.cli.eval", "paired evaluation of base, TeAR and baselines (Table I, model mismatch)"),
 }
 
 

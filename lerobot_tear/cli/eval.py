@@ -1,0 +1,33 @@
+"""`lerobot-tear eval`: paired evaluation of the frozen base, TeAR and the baselines on the SO-101 lift task
+under the TeAR paper's eight conditions (Table I) in two worlds, and its model-mismatch study. See
+docs/results.md.
+
+    # The reduced run (one seed, 2 episodes per cell, 2 mismatch curves), a few minutes:
+    lerobot-tear eval --quick=true --out=outputs/eval/quick
+    # The paper's protocol only (world a), with every adapter:
+    lerobot-tear eval --worlds='[action]' --tear=checkpoints/tear_lift_demo \\
+        --dr_tear=outputs/train/dr/adapter --no_telemetry=outputs/train/notel/adapter --out=outputs/eval/a
+    # Go on after Ctrl-C: the same command again (finished jobs in <out>/jobs are kept and skipped).
+
+Writes <out>/results.json, <out>/table.md (Table I's layout), <out>/figures/*.png.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+
+def main(argv: Sequence[str], prog: str = "lerobot-tear eval") -> int:
+    from lerobot_tear.cli.args import parse_config
+    from lerobot_tear.evaluation.evaluate import RESULTS_JSON, TABLE_MD, EvalConfig, markdown, run
+
+    config = parse_config(EvalConfig, argv, prog, doc=__doc__)
+    try:
+        summary = run(config)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(
+            f"finished jobs are kept in {config.out / 'jobs'}; run the same command again to go on"
+        ) from None
+    print("\n" + markdown(summary))
+    print(f"\nResults: {config.out / RESULTS_JSON}, {config.out / TABLE_MD}, figures in {config.out / 'figures'}")
+    return 0

@@ -1,0 +1,380 @@
+"""`lerobot-tear eval`: paired evaluation of the frozen base, TeAR and the baselines on the SO-101 lift task,
+in the layout of the TeAR paper's Table I and its model-mismatch study (§RQ4).
+
+Studies (both on the lift env, base = the scripted `LiftExpert`):
+- the table: every method under the eight conditions of Table I, in world (a) `action` (the paper's
+  protocol) and world (b) `physical` (`evaluation.conditions`), `episodes` paired episodes per evaluation
+  seed; success mean ± std over seeds, bootstrap 95 % intervals, Δ over the base, and the nominal check
+  (every method's cool trajectories against the base's, bit for bit).
+- the mismatch study (world a only): the deployment curves are the eight held-out curve triples
+  (`sample_curve_set(8, 20260909, linear/exponential/sigmoid/polynomial)`, the paper's curve seed) instead of
+  the nominal curves TeAR was trained on, under hot, T_mod, TC_mod and TCV_mod; the gains TeAR − base and
+  TeAR − assumed inverse with 95 % curve-bootstrap intervals.
+
+One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`).
+Every finished job is written to `<out>/jobs/` at once (atomically), so Ctrl-C keeps it and a rerun with
+the same flags skips it; `results.json`, `table.md` and `figures/*.png` are rewritten at the end.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from lerobot_tear.degradation.sampler import HELDOUT_COUNT, HELDOUT_FAMILIES, HELDOUT_SEED, sample_curve_set
+from lerobot_tear.envs.task import HORIZON_TICKS
+from lerobot_tear.evaluation.conditions import CONDITIONS, NOMINAL_CONDITION, STRESSED, WORLDS
+from lerobot_tear.evaluation.episodes import run_block
+from lerobot_tear.evaluation.methods import ADAPTER_METHODS, METHODS, check_methods
+from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.validation import check_output_dir
+
+logger = logging.getLogger(__name__)
+
+MISMATCH_CONDITIONS: Final[tuple[str, ...]] = ("hot", "T_mod", "TC_mod", "TCV_mod")
+"""The stress profiles of the paper's mismatch study (§RQ4)."""
+MISMATCH_METHODS: Final[tuple[str, ...]] = ("base", "tear", "dr_tear", "inverse", "oracle")
+EPISODE_SEED_STRIDE: Final[int] = 1000
+"""Episode k of evaluation seed s has seed s·1000 + k: the same for every method (pairing)."""
+RESULTS_JSON: Final = "results.json"
+TABLE_MD: Final = "table.md"
+
+
+@dataclass
+class EvalConfig:
+    """A paired evaluation (`lerobot-tear eval`)."""
+
+    # Worlds: action (the paper's protocol) and/or physical (the twin's servo model degrades the arm).
+    worlds: list[str] = field(default_factory=lambda: list(WORLDS))
+    # Table I conditions to run (cool is the nominal check).
+    conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
+    # Methods (base, tear, dr_tear, inverse, oracle, mrac, no_telemetry); adapters without a checkpoint are skipped.
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    # TeAR adapter (nominal-curve targets), a folder `lerobot-tear train` wrote.
+    tear: Path | None = Path("checkpoints/tear_lift_demo")
+    # DR-TeAR adapter (randomised curve sets).
+    dr_tear: Path | None = None
+    # No-telemetry adapter (`lerobot-tear train --adapter.telemetry_inputs=false`).
+    no_telemetry: Path | None = None
+    # Evaluation seeds (the paper: 101, 202, 303); each runs `episodes` paired episodes per cell.
+    seeds: list[int] = field(default_factory=lambda: [101, 202, 303])
+    # Episodes per evaluation seed and cell (the paper: 5 in the mismatch study, 20 per condition elsewhere).
+    episodes: int = 5
+    # Longest episode [control ticks at 30 Hz].
+    horizon: int = HORIZON_TICKS
+    # Run the model-mismatch study too.
+    mismatch: bool = True
+    # Held-out curve triples of the mismatch study (the paper: 8).
+    mismatch_curves: int = HELDOUT_COUNT
+    # A reduced run in a few minutes: one seed, 2 episodes per cell, 2 mismatch curves.
+    quick: bool = False
+    # Where results go (results.json, table.md, figures/, jobs/).
+    out: Path = Path("outputs/eval")
+    # Progress bar.
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.quick:
+            self.seeds, self.episodes, self.mismatch_curves = self.seeds[:1], min(self.episodes, 2), min(self.mismatch_curves, 2)
+        for name, values, known in (("worlds", self.worlds, WORLDS), ("conditions", self.conditions, CONDITIONS)):
+            unknown = [v for v in values if v not in known]
+            if unknown or not values or len(set(values)) != len(values):
+                raise ValueError(f"{name}={values!r}: give each of {list(known)} at most once (unknown: {unknown})")
+        check_methods(self.methods)
+        for name in ("episodes", "horizon"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be a positive whole number")
+        if not self.seeds or any(s < 0 for s in self.seeds) or len(set(self.seeds)) != len(self.seeds):
+            raise ValueError(f"seeds={self.seeds!r} must be distinct whole numbers >= 0")
+        if not 1 <= self.mismatch_curves <= HELDOUT_COUNT:
+            raise ValueError(f"mismatch_curves={self.mismatch_curves!r} must be in 1..{HELDOUT_COUNT}")
+        for method in ADAPTER_METHODS:
+            path = getattr(self, method)
+            if path is not None and not Path(path).is_dir():
+                raise ValueError(f"--{method}={path}: no such adapter folder (give what `lerobot-tear train` wrote)")
+        self.out = Path(self.out)
+        check_output_dir("out", self.out)
+
+    def adapter(self, method: str) -> str | None:
+        path = getattr(self, method, None) if method in ADAPTER_METHODS else None
+        return None if path is None else str(path)
+
+    def runnable(self, methods: list[str] | tuple[str, ...]) -> list[str]:
+        """The methods that can run: adapters need their checkpoint."""
+        return [m for m in methods if m not in ADAPTER_METHODS or getattr(self, m) is not None]
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One block of paired episodes; `name` identifies it in jobs/ (and in an executor's report)."""
+
+    name: str
+    fn: Callable[..., Any]
+    kwargs: dict[str, Any]
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    return [seed * EPISODE_SEED_STRIDE + k for k in range(episodes)]
+
+
+def plan(config: EvalConfig) -> list[EvalJob]:
+    """Every job of the evaluation, the table's first."""
+    jobs = []
+    common = dict(horizon=config.horizon)
+    for world in config.worlds:
+        for condition in config.conditions:
+            for method in config.runnable(config.methods):
+                for seed in config.seeds:
+                    kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
+                                  adapter=config.adapter(method), **common)  # fmt: skip
+                    jobs.append(EvalJob(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
+    if config.mismatch:
+        curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)[: config.mismatch_curves]
+        for index, curve in enumerate(curves):
+            for condition in MISMATCH_CONDITIONS:
+                for method in config.runnable([m for m in MISMATCH_METHODS if m in config.methods]):
+                    for seed in config.seeds:
+                        kwargs = dict(world="action", condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
+                                      adapter=config.adapter(method), curves=curve.to_dict(), **common)  # fmt: skip
+                        jobs.append(EvalJob(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
+    return jobs
+
+
+def _job_path(out: Path, name: str) -> Path:
+    return out / "jobs" / (name.replace("/", "__") + ".json")
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(text)
+    os.replace(temporary, path)
+
+
+def run_jobs(config: EvalConfig, jobs: list[EvalJob]) -> dict[str, list[dict[str, Any]]]:
+    """Run every job not finished before (same name and arguments), saving each as it finishes."""
+    from tqdm import tqdm
+
+    results: dict[str, list[dict[str, Any]]] = {}
+    todo = []
+    for job in jobs:
+        path = _job_path(config.out, job.name)
+        if path.exists():
+            saved = json.loads(path.read_text())
+            if saved.get("kwargs") == json.loads(json.dumps(job.kwargs)):
+                results[job.name] = saved["episodes"]
+                continue
+        todo.append(job)
+    if len(todo) < len(jobs):
+        logger.info("%d of %d jobs finished before in %s: kept", len(jobs) - len(todo), len(jobs), config.out)
+    for job in tqdm(todo, desc="eval jobs", disable=not config.progress, unit="job"):
+        episodes = job.fn(**job.kwargs)
+        _write_atomic(_job_path(config.out, job.name), json.dumps({"kwargs": job.kwargs, "episodes": episodes}))
+        results[job.name] = episodes
+    return results
+
+
+# --- summaries ----------------------------------------------------------------------------------------------
+
+
+def _by_seed(results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int]) -> dict[int, list[bool]]:
+    return {seed: [e["success"] for e in results[f"{prefix}/s{seed}"]] for seed in seeds if f"{prefix}/s{seed}" in results}
+
+
+def _flat(results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int], key: str = "success") -> list[Any]:
+    return [e[key] for seed in seeds for e in results.get(f"{prefix}/s{seed}", [])]
+
+
+def summarize_table(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
+    """Per world: per condition and method the success statistics, Δ over the base, the stressed mean Δ ± σ
+    over seeds, and the nominal check."""
+    methods = config.runnable(config.methods)
+    stressed = [c for c in config.conditions if c in STRESSED]
+    worlds: dict[str, Any] = {}
+    for world in config.worlds:
+        cells: dict[str, dict[str, Any]] = {}
+        for condition in config.conditions:
+            base = _flat(results, f"table/{world}/{condition}/base", config.seeds)
+            cells[condition] = {}
+            for method in methods:
+                prefix = f"table/{world}/{condition}/{method}"
+                cell = seed_rates(_by_seed(results, prefix, config.seeds))
+                cell["mean_gate"] = float(np.mean(_flat(results, prefix, config.seeds, "mean_gate")))
+                if method != "base":
+                    cell |= paired_gain(_flat(results, prefix, config.seeds), base)
+                cells[condition][method] = cell
+        summary = {"cells": cells, "stressed_gain": {}, "nominal_check": {}}
+        for method in [m for m in methods if m != "base"]:
+            per_seed = [
+                np.mean([100 * (np.mean(_flat(results, f"table/{world}/{c}/{method}", [s])) - np.mean(_flat(results, f"table/{world}/{c}/base", [s]))) for c in stressed])
+                for s in config.seeds
+            ] if stressed else []  # fmt: skip
+            pooled_m = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/{method}", config.seeds)]
+            pooled_b = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/base", config.seeds)]
+            summary["stressed_gain"][method] = {
+                "delta_pp": float(np.mean(per_seed)) if per_seed else float("nan"),
+                "std_over_seeds_pp": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
+                "ci95_pp": paired_gain(pooled_m, pooled_b)["ci95_pp"] if pooled_m else [float("nan")] * 2,
+            }
+            if NOMINAL_CONDITION in config.conditions:
+                ours = _flat(results, f"table/{world}/{NOMINAL_CONDITION}/{method}", config.seeds, "trajectory_sha256")
+                base = _flat(results, f"table/{world}/{NOMINAL_CONDITION}/base", config.seeds, "trajectory_sha256")
+                summary["nominal_check"][method] = {
+                    "identical": sum(a == b for a, b in zip(ours, base)), "episodes": len(base)
+                }  # fmt: skip
+        worlds[world] = summary
+    return worlds
+
+
+def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any] | None:
+    """Success per curve triple and method over the mismatch conditions, and the curve-bootstrap gains."""
+    if not config.mismatch:
+        return None
+    methods = config.runnable([m for m in MISMATCH_METHODS if m in config.methods])
+    per_curve = {
+        method: [
+            100 * float(np.mean([x for c in MISMATCH_CONDITIONS for x in _flat(results, f"mismatch/c{i}/{c}/{method}", config.seeds)]))
+            for i in range(config.mismatch_curves)
+        ]
+        for method in methods
+    }  # fmt: skip
+    gains = {}
+    for method in [m for m in methods if m != "base"]:
+        gains[f"{method}-base"] = curve_bootstrap(np.subtract(per_curve[method], per_curve["base"]))
+    if "tear" in methods and "inverse" in methods:
+        gains["tear-inverse"] = curve_bootstrap(np.subtract(per_curve["tear"], per_curve["inverse"]))
+    return {
+        "conditions": list(MISMATCH_CONDITIONS),
+        "curve_seed": HELDOUT_SEED,
+        "success_pct": {m: float(np.mean(v)) for m, v in per_curve.items()},
+        "per_curve_pct": per_curve,
+        "gains": gains,
+    }
+
+
+def skipped_methods(config: EvalConfig) -> list[str]:
+    return [m for m in config.methods if m not in config.runnable(config.methods)]
+
+
+def markdown(summary: dict[str, Any]) -> str:
+    """Table I's layout per world (rows: methods; columns: the conditions, then Δ ± σ), the nominal check,
+    and the mismatch study."""
+    config = summary["config"]
+    lines = [
+        f"Lift success (%) on the SO-101 twin, scripted LiftExpert base; {len(config['seeds'])} evaluation seed(s) "
+        f"{config['seeds']} × {config['episodes']} paired episodes per cell. Δ: mean stressed-condition gain over "
+        "the base [pp] ± std over evaluation seeds, [bootstrap 95 % interval over paired episodes].",
+    ]
+    for world, table in summary["table"].items():
+        conditions = list(table["cells"])
+        lines += ["", f"### World {WORLDS[world]}", "", "| Method | " + " | ".join(conditions) + " | Δ (↑) ± σ |",
+                  "|---|" + "---|" * (len(conditions) + 1)]  # fmt: skip
+        for method in summary["methods"]:
+            cells = [f"{table['cells'][c][method]['success_pct']:.0f}" for c in conditions]
+            gain = table["stressed_gain"].get(method)
+            delta = "—" if gain is None else (
+                f"{gain['delta_pp']:+.1f} ± {gain['std_over_seeds_pp']:.1f} [{gain['ci95_pp'][0]:+.1f}, {gain['ci95_pp'][1]:+.1f}]"
+            )  # fmt: skip
+            lines.append(f"| {METHODS[method]} | " + " | ".join(cells) + f" | {delta} |")
+        if table["nominal_check"]:
+            checks = ", ".join(f"{METHODS[m]} {v['identical']}/{v['episodes']}" for m, v in table["nominal_check"].items())
+            lines += ["", f"Nominal check (cool trajectories identical to the base's, bit for bit): {checks}."]
+    mismatch = summary.get("mismatch")
+    if mismatch:
+        n = len(next(iter(mismatch["per_curve_pct"].values())))
+        lines += ["", f"### Model mismatch (world a, {n} held-out curve triple(s), {', '.join(mismatch['conditions'])})", "",
+                  "| Method | success (%) |", "|---|---|"]  # fmt: skip
+        lines += [f"| {METHODS[m]} | {v:.1f} |" for m, v in mismatch["success_pct"].items()]
+        lines += ["", "| Paired gain | mean (pp) | curve-bootstrap 95 % | curves positive |", "|---|---|---|---|"]
+        for name, gain in mismatch["gains"].items():
+            low, high = gain["ci95_pp"]
+            lines.append(f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |")
+    if summary["skipped"]:
+        lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
+    return "\n".join(lines)
+
+
+def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
+    """Bar charts: success per condition and method for each world; the mismatch gains per curve triple."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    written = []
+    methods = summary["methods"]
+    for world, table in summary["table"].items():
+        conditions = list(table["cells"])
+        figure, axes = plt.subplots(figsize=(10, 3.6))
+        width = 0.8 / len(methods)
+        for k, method in enumerate(methods):
+            values = [table["cells"][c][method]["success_pct"] for c in conditions]
+            axes.bar(np.arange(len(conditions)) + k * width, values, width, label=METHODS[method])
+        axes.set_xticks(np.arange(len(conditions)) + 0.4 - width / 2, conditions)
+        axes.set_ylabel("success (%)")
+        axes.set_ylim(0, 105)
+        axes.set_title(f"Lift success, world {WORLDS[world]}", fontsize=9)
+        axes.legend(fontsize=7, ncol=len(methods), loc="lower center", bbox_to_anchor=(0.5, 1.08))
+        written.append(_save(figure, folder / f"success_{world}.png"))
+    mismatch = summary.get("mismatch")
+    if mismatch:
+        figure, axes = plt.subplots(figsize=(7, 3.2))
+        base = np.asarray(mismatch["per_curve_pct"]["base"])
+        others = [m for m in mismatch["per_curve_pct"] if m != "base"]
+        width = 0.8 / max(1, len(others))
+        for k, method in enumerate(others):
+            gain = np.asarray(mismatch["per_curve_pct"][method]) - base
+            axes.bar(np.arange(len(base)) + k * width, gain, width, label=METHODS[method])
+        axes.axhline(0.0, color="black", linewidth=0.8)
+        axes.set_xticks(np.arange(len(base)) + 0.4 - width / 2, [f"curve {i}" for i in range(len(base))])
+        axes.set_ylabel("success − base (pp)")
+        axes.set_title("Model mismatch: gain over the base per held-out curve triple", fontsize=9)
+        axes.legend(fontsize=7)
+        written.append(_save(figure, folder / "mismatch.png"))
+    return written
+
+
+def _save(figure: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    temporary = path.with_name(path.stem + ".tmp.png")
+    figure.tight_layout()
+    figure.savefig(temporary, dpi=120)
+    plt.close(figure)
+    os.replace(temporary, path)
+    return path
+
+
+def run(config: EvalConfig) -> dict[str, Any]:
+    """Run (or resume) the evaluation and write results.json, table.md and the figures; returns the summary."""
+    for method in skipped_methods(config):
+        logger.warning("skipping %s: no checkpoint given (--%s=<adapter folder>)", METHODS[method], method)
+    started = time.monotonic()
+    jobs = plan(config)
+    results = run_jobs(config, jobs)
+    summary = {
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
+        "methods": config.runnable(config.methods),
+        "skipped": skipped_methods(config),
+        "table": summarize_table(config, results),
+        "mismatch": summarize_mismatch(config, results),
+        "machine": f"{platform.node()} ({os.cpu_count()} cores, load {os.getloadavg()[0]:.1f})",
+        "jobs": len(jobs),
+        "episodes": sum(len(v) for v in results.values()),
+        "seconds": round(time.monotonic() - started, 1),
+    }
+    _write_atomic(config.out / RESULTS_JSON, json.dumps(summary, indent=1))
+    _write_atomic(config.out / TABLE_MD, markdown(summary) + "\n")
+    summary["figures"] = [str(p) for p in plot(summary, config.out / "figures")]
+    return summary
