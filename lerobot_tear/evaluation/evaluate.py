@@ -36,6 +36,7 @@ from lerobot_tear.evaluation.conditions import CONDITIONS, NOMINAL_CONDITION, ST
 from lerobot_tear.evaluation.episodes import run_block
 from lerobot_tear.evaluation.methods import ADAPTER_METHODS, METHODS, check_methods
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.paths import CHECKPOINTS
 from lerobot_tear.validation import check_output_dir
 
 logger = logging.getLogger(__name__)
@@ -60,7 +61,7 @@ class EvalConfig:
     # Methods (base, tear, dr_tear, inverse, oracle, mrac, no_telemetry); adapters without a checkpoint are skipped.
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     # TeAR adapter (nominal-curve targets), a folder `lerobot-tear train` wrote.
-    tear: Path | None = Path("checkpoints/tear_lift_demo")
+    tear: Path | None = CHECKPOINTS / "tear_lift_demo"
     # DR-TeAR adapter (randomised curve sets).
     dr_tear: Path | None = None
     # No-telemetry adapter (`lerobot-tear train --adapter.telemetry_inputs=false`).

@@ -1,0 +1,136 @@
+"""`lerobot-tear eval`: the conditions of both worlds, the statistics against hand-computed numbers, resume,
+bad flags, and the acceptance at reduced size (identical nominal trajectories; TeAR above the frozen base over
+the stressed conditions of the paper's protocol on paired episodes)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from lerobot_tear.degradation.profiles import STRESS_PROFILES
+from lerobot_tear.evaluation import evaluate
+from lerobot_tear.evaluation.conditions import (
+    LIFT_PEAK_CURRENT_A,
+    PhysicalSetting,
+    STRESSED,
+    episode_telemetry,
+    physical_setting,
+)
+from lerobot_tear.evaluation.evaluate import EvalConfig, plan, run
+from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+
+
+# --- conditions ------------------------------------------------------------------------------------------------
+
+
+def test_world_a_telemetry_is_drawn_from_the_reference_band_and_paired_by_seed():
+    hot = STRESS_PROFILES["hot"]
+    telemetry = episode_telemetry("hot", 7)
+    assert telemetry.shape == (6, 3)
+    assert ((telemetry[:, 0] >= hot.T[0]) & (telemetry[:, 0] <= hot.T[1])).all()
+    np.testing.assert_array_equal(telemetry, episode_telemetry("hot", 7))  # every method sees the same
+    assert not np.array_equal(telemetry, episode_telemetry("hot", 8))
+    np.testing.assert_array_equal(episode_telemetry("TCV_mod", 3), np.tile([55.0, 0.75, 0.72], (6, 1)))
+
+
+def test_world_b_settings_stress_only_the_channels_of_the_condition():
+    assert physical_setting("cool", 1) == PhysicalSetting(None, None, None)
+    hot = physical_setting("hot", 1)
+    assert 56.0 <= hot.initial_temperature_c <= 68.0  # below the 70 °C cut less the 2 K margin
+    assert hot.supply_ratio is None and hot.current_ratio is None
+    brown = physical_setting("brown", 1)
+    assert 0.45 <= brown.supply_ratio <= 0.68 and brown.initial_temperature_c is None
+    t_mod = physical_setting("T_mod", 1)
+    assert (t_mod.initial_temperature_c, t_mod.current_ratio, t_mod.supply_ratio) == (58.0, None, None)
+    tcv = physical_setting("TCV_mod", 1)
+    assert (tcv.initial_temperature_c, tcv.current_ratio, tcv.supply_ratio) == (55.0, 0.75, 0.72)
+    # Protection_Current so that the lift's 0.40 A peak reads C = 0.75: 0.533 A = 82 counts of 6.5 mA.
+    assert tcv.protection_current_count() == round(LIFT_PEAK_CURRENT_A / 0.75 / 0.0065) == 82
+
+
+# --- statistics --------------------------------------------------------------------------------------------------
+
+
+def test_seed_rates_are_the_mean_and_sample_std_of_per_seed_rates():
+    stats = seed_rates({101: [True, True, False, False], 202: [True, True, True, True]})
+    assert stats["success_pct"] == 75.0
+    assert stats["std_over_seeds_pct"] == pytest.approx(math.sqrt(2 * 25.0**2))  # (50, 100): s = 35.4
+    low, high = stats["ci95_pct"]
+    assert 25.0 <= low < 75.0 < high <= 100.0
+    assert (stats["episodes"], stats["successes"]) == (8, 6)
+
+
+def test_paired_gain_pairs_episode_by_episode():
+    gain = paired_gain([True, True, False], [False, True, False])
+    assert gain["delta_pp"] == pytest.approx(100 / 3)
+    with pytest.raises(ValueError, match="one to one"):
+        paired_gain([True], [True, False])
+
+
+def test_curve_bootstrap_resamples_whole_curves():
+    gain = curve_bootstrap([10.0, -5.0, 20.0])
+    assert gain["mean_pp"] == pytest.approx(25 / 3)
+    assert -5.0 <= gain["ci95_pp"][0] < 25 / 3 < gain["ci95_pp"][1] <= 20.0
+    assert (gain["positive_curves"], gain["curves"]) == (2, 3)
+
+
+# --- config, plan, resume ----------------------------------------------------------------------------------------
+
+
+def test_bad_flags_are_refused_with_what_to_fix(tmp_path):
+    with pytest.raises(ValueError, match="conditions=.*'warm'"):
+        EvalConfig(conditions=["warm"], out=tmp_path)
+    with pytest.raises(ValueError, match="base included"):
+        EvalConfig(methods=["tear"], out=tmp_path)
+    with pytest.raises(ValueError, match="--dr_tear=.*no such adapter folder"):
+        EvalConfig(dr_tear=tmp_path / "missing", out=tmp_path)
+
+
+def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp_path):
+    config = EvalConfig(worlds=["action"], conditions=["cool"], seeds=[5], episodes=2, mismatch=False, out=tmp_path)
+    names = [job.name for job in plan(config)]
+    assert "table/action/cool/tear/s5" in names and not any("dr_tear" in n or "no_telemetry" in n for n in names)
+    assert evaluate.skipped_methods(config) == ["dr_tear", "no_telemetry"]
+    seeds = {job.kwargs["method"]: job.kwargs["seeds"] for job in plan(config)}
+    assert all(s == [5000, 5001] for s in seeds.values())  # the same episodes for every method
+
+
+def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
+    config = EvalConfig(worlds=["action"], conditions=["cool"], methods=["base"], seeds=[1], episodes=1,
+                        horizon=5, mismatch=False, out=tmp_path, progress=False)  # fmt: skip
+    first = run(config)
+    assert first["episodes"] == 1 and (tmp_path / "jobs" / "table__action__cool__base__s1.json").exists()
+
+    def must_not_run(**kwargs):
+        raise AssertionError("a finished job ran again")
+
+    monkeypatch.setattr(evaluate, "run_block", must_not_run)
+    again = run(config)
+    assert again["table"] == first["table"]
+    changed = EvalConfig(**{**config.__dict__, "horizon": 6})  # other arguments: the job runs again
+    with pytest.raises(AssertionError, match="ran again"):
+        run(changed)
+
+
+# --- acceptance ----------------------------------------------------------------------------------------------------
+
+
+def test_acceptance_identical_nominal_trajectories_and_tear_above_the_base_when_stressed(tmp_path):
+    """World (a), the paper's protocol, at reduced size: one evaluation seed, one paired episode per condition.
+    A regression guard at these seeds, not a measurement (docs/results.md has the larger run)."""
+    config = EvalConfig(worlds=["action"], methods=["base", "tear"], seeds=[101], episodes=1, mismatch=False,
+                        out=tmp_path, progress=False)  # fmt: skip
+    summary = run(config)
+    table = summary["table"]["action"]
+    assert table["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
+    base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
+    tear = np.mean([table["cells"][c]["tear"]["success_pct"] for c in STRESSED])
+    assert tear > base, f"TeAR {tear:.0f} % vs base {base:.0f} % over the stressed conditions"
+    assert table["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(tear - base)
+    written = json.loads((tmp_path / "results.json").read_text())
+    assert written["table"]["action"]["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(tear - base)
+    assert "| TeAR |" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "figures" / "success_action.png").stat().st_size > 0
