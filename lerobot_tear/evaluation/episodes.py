@@ -35,6 +35,7 @@ from lerobot_tear.envs.lift import So101LiftEnv
 from lerobot_tear.envs.task import HORIZON_TICKS
 from lerobot_tear.evaluation.conditions import episode_telemetry, physical_setting
 from lerobot_tear.evaluation.methods import make_rectifier
+from lerobot_tear.evaluation.policies import LeRobotPolicy
 from lerobot_tear.servo.variant import load_variant
 from lerobot_tear.sim.twin import TwinConfig
 from lerobot_tear.so101 import JOINTS
@@ -57,6 +58,36 @@ class EpisodeResult:
     """Hottest servo reading of the episode (the twin's own, in both worlds)."""
     trajectory_sha256: str
     """Hash of every tick's positions and sent goals (float64 bytes): equal hashes = identical trajectories."""
+
+
+class LeRobotEnvPolicy:
+    """A LeRobot policy checkpoint on the lift env: the env's observation as the LeRobot features
+    `observation.state` (six positions) and `observation.environment_state` (cube pose); no cameras."""
+
+    PROVIDED = {"observation.state": (6,), "observation.environment_state": (7,)}
+
+    def __init__(self, path: Path, device: str = "cpu") -> None:
+        self.policy = LeRobotPolicy(Path(path), device)
+        self.policy.check_features(self.PROVIDED, "the lift env of lerobot-tear eval (no cameras)")
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, observation: dict[str, np.ndarray]) -> np.ndarray:
+        return self.policy.select(
+            {
+                "observation.state": observation["agent_pos"],
+                "observation.environment_state": observation["environment_state"],
+            }
+        )
+
+
+BasePolicy = LiftExpert | LeRobotEnvPolicy
+
+
+def make_base(policy_path: str | None, fps: int = 30, device: str = "cpu") -> BasePolicy:
+    """The frozen base: the scripted lift expert, or the LeRobot checkpoint at `policy_path`."""
+    return LiftExpert(fps=float(fps)) if policy_path is None else LeRobotEnvPolicy(Path(policy_path), device)
 
 
 class EvalWorld:
@@ -107,7 +138,7 @@ class EvalWorld:
 
 def run_episode(
     world: EvalWorld,
-    base: LiftExpert,
+    base: BasePolicy,
     rectifier: GuardedRectifier,
     seed: int,
     horizon: int = HORIZON_TICKS,
@@ -162,6 +193,8 @@ def run_block(
     curves: dict[str, Any] | None = None,
     horizon: int = HORIZON_TICKS,
     fps: int = 30,
+    policy_path: str | None = None,
+    device: str = "cpu",
     alpha: float | None = None,
     gamma_max: float | None = None,
 ) -> list[dict[str, Any]]:
@@ -178,7 +211,7 @@ def run_block(
         rectifier = make_rectifier(
             method, env_world.curves, None if adapter is None else Path(adapter), alpha=alpha, gamma_max=gamma_max
         )
-        base = LiftExpert(fps=float(fps))
+        base = make_base(policy_path, fps, device)
         return [asdict(run_episode(env_world, base, rectifier, int(seed), horizon)) for seed in seeds]
     finally:
         env_world.close()

@@ -1,7 +1,7 @@
 """`lerobot-tear eval`: paired evaluation of the frozen base, TeAR and the baselines on the SO-101 lift task,
 in the layout of the TeAR paper's Table I and its model-mismatch study (§RQ4).
 
-Studies (both on the lift env, base = the scripted `LiftExpert`):
+Studies (both on the lift env; the base is the scripted `LiftExpert` or a LeRobot checkpoint, `--policy.path`):
 - the table: every method under the eight conditions of Table I, in world (a) `action` (the paper's
   protocol) and world (b) `physical` (`evaluation.conditions`), `episodes` paired episodes per evaluation
   seed; success mean ± std over seeds, bootstrap 95 % intervals, Δ over the base, and the nominal check
@@ -33,8 +33,9 @@ import numpy as np
 from lerobot_tear.degradation.sampler import HELDOUT_COUNT, HELDOUT_FAMILIES, HELDOUT_SEED, sample_curve_set
 from lerobot_tear.envs.task import HORIZON_TICKS
 from lerobot_tear.evaluation.conditions import CONDITIONS, NOMINAL_CONDITION, STRESSED, WORLDS
-from lerobot_tear.evaluation.episodes import run_block
+from lerobot_tear.evaluation.episodes import make_base, run_block
 from lerobot_tear.evaluation.methods import ADAPTER_METHODS, METHODS, check_methods
+from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
 from lerobot_tear.paths import CHECKPOINTS
 from lerobot_tear.validation import check_output_dir
@@ -54,6 +55,9 @@ TABLE_MD: Final = "table.md"
 class EvalConfig:
     """A paired evaluation (`lerobot-tear eval`)."""
 
+    # The frozen base: the scripted lift expert (default) or --policy.path=<a LeRobot checkpoint> (state and
+    # cube-pose inputs; no cameras here).
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
     # Worlds: action (the paper's protocol) and/or physical (the twin's servo model degrades the arm).
     worlds: list[str] = field(default_factory=lambda: list(WORLDS))
     # Table I conditions to run (cool is the nominal check).
@@ -131,7 +135,8 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
 def plan(config: EvalConfig) -> list[EvalJob]:
     """Every job of the evaluation, the table's first."""
     jobs = []
-    common = dict(horizon=config.horizon)
+    policy = None if config.policy.path is None else str(config.policy.path)
+    common = dict(horizon=config.horizon, policy_path=policy, device=config.policy.device)
     for world in config.worlds:
         for condition in config.conditions:
             for method in config.runnable(config.methods):
@@ -272,7 +277,7 @@ def markdown(summary: dict[str, Any]) -> str:
     and the mismatch study."""
     config = summary["config"]
     lines = [
-        f"Lift success (%) on the SO-101 twin, scripted LiftExpert base; {len(config['seeds'])} evaluation seed(s) "
+        f"Lift success (%) on the SO-101 twin, base {summary['base_policy']}; {len(config['seeds'])} evaluation seed(s) "
         f"{config['seeds']} × {config['episodes']} paired episodes per cell. Δ: mean stressed-condition gain over "
         "the base [pp] ± std over evaluation seeds, [bootstrap 95 % interval over paired episodes].",
     ]
@@ -362,10 +367,12 @@ def run(config: EvalConfig) -> dict[str, Any]:
     for method in skipped_methods(config):
         logger.warning("skipping %s: no checkpoint given (--%s=<adapter folder>)", METHODS[method], method)
     started = time.monotonic()
+    base = make_base(None if config.policy.path is None else str(config.policy.path), device=config.policy.device)
     jobs = plan(config)
     results = run_jobs(config, jobs)
     summary = {
-        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(config).items()},
+        "config": json.loads(json.dumps(asdict(config), default=str)),
+        "base_policy": "LiftExpert (scripted)" if config.policy.path is None else base.policy.name,
         "methods": config.runnable(config.methods),
         "skipped": skipped_methods(config),
         "table": summarize_table(config, results),

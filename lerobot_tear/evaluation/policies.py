@@ -108,20 +108,24 @@ class LeRobotPolicy:
                 provided[f"observation.images.{name}"] = (channels, height, width)
         if arm.simulated:
             provided["observation.environment_state"] = (7,)
+        self.check_features(provided, f"the robot {arm.robot.name}")
+
+    def check_features(self, provided: dict[str, tuple[int, ...]], where: str) -> None:
+        """Refuse a policy that reads a feature `provided` lacks (or with another shape), or whose action is
+        not the six joint positions; the message names every mismatch."""
         problems = []
         for key, feature in self.config.input_features.items():
             if key not in provided:
-                problems.append(f"it reads {key} {tuple(feature.shape)}, which the robot does not provide")
+                problems.append(f"it reads {key} {tuple(feature.shape)}, which {where} does not provide")
             elif tuple(feature.shape) != provided[key]:
-                problems.append(f"it reads {key} as {tuple(feature.shape)}, the robot gives {provided[key]}")
+                problems.append(f"it reads {key} as {tuple(feature.shape)}, {where} gives {provided[key]}")
         for key, feature in self.config.output_features.items():
             if tuple(feature.shape) != (6,):
                 problems.append(f"its {key} is {tuple(feature.shape)}, the SO-101 takes 6 joint positions")
         if problems:
             raise TrialSetupError(
-                f"the policy {self.name} does not match the robot {arm.robot.name}: "
-                + "; ".join(problems)
-                + f". The robot provides {sorted(provided)}"
+                f"the policy {self.name} does not match {where}: " + "; ".join(problems)
+                + f". {where[0].upper() + where[1:]} provides {sorted(provided)}"
             )
 
     def reset(self) -> None:
@@ -130,15 +134,19 @@ class LeRobotPolicy:
         self.postprocessor.reset()
 
     def __call__(self, observation: dict, arm: TrialArm) -> np.ndarray:
-        import torch
-        from lerobot.policies.utils import prepare_observation_for_inference
-
         frame: dict[str, Any] = {"observation.state": positions(observation).astype(np.float32)}
         for key in self.config.input_features:
             if key.startswith("observation.images."):
                 frame[key] = observation[key.removeprefix("observation.images.")]
         if arm.simulated and "observation.environment_state" in self.config.input_features:
             frame["observation.environment_state"] = cube_pose(arm.twin).state().astype(np.float32)
+        return self.select(frame)
+
+    def select(self, frame: dict[str, Any]) -> np.ndarray:
+        """The goal positions [6] for one frame of LeRobot features (`observation.state`, ...)."""
+        import torch
+        from lerobot.policies.utils import prepare_observation_for_inference
+
         device = next(iter(self.policy.parameters())).device
         with torch.inference_mode():
             batch = prepare_observation_for_inference(frame, device, "", None)

@@ -20,6 +20,8 @@ from lerobot_tear.evaluation.conditions import (
     physical_setting,
 )
 from lerobot_tear.evaluation.evaluate import EvalConfig, plan, run
+from lerobot_tear.evaluation.policies import PolicyConfig
+from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
 
 
@@ -134,3 +136,29 @@ def test_acceptance_identical_nominal_trajectories_and_tear_above_the_base_when_
     assert written["table"]["action"]["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(tear - base)
     assert "| TeAR |" in (tmp_path / "table.md").read_text()
     assert (tmp_path / "figures" / "success_action.png").stat().st_size > 0
+
+
+# --- a LeRobot checkpoint as the base ------------------------------------------------------------------------------
+
+
+def test_a_lerobot_checkpoint_is_the_base_when_given(tmp_path):
+    from integration.policies import save_act
+
+    save_act(tmp_path / "act", cameras=(), environment_state=True)  # state and cube pose: what the lift env gives
+    config = EvalConfig(policy=PolicyConfig(path=tmp_path / "act"), worlds=["action"], conditions=["cool"],
+                        methods=["base", "tear"], seeds=[1], episodes=1, horizon=3, mismatch=False,
+                        out=tmp_path / "run", progress=False)  # fmt: skip
+    summary = run(config)
+    assert summary["base_policy"].startswith("act (")
+    assert summary["table"]["action"]["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
+
+
+def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
+    from integration.policies import save_act
+
+    save_act(tmp_path / "act", cameras=("front",))
+    config = EvalConfig(policy=PolicyConfig(path=tmp_path / "act"), worlds=["action"], conditions=["cool"],
+                        methods=["base"], seeds=[1], episodes=1, mismatch=False, out=tmp_path / "run")  # fmt: skip
+    with pytest.raises(TrialSetupError, match=r"observation\.images\.front.*the lift env"):
+        run(config)
+    assert not (tmp_path / "run" / "jobs").exists()

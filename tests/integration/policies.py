@@ -40,14 +40,21 @@ def stats(cameras: tuple[str, ...]) -> dict[str, dict[str, torch.Tensor]]:
     }
 
 
-def save_act(folder: Path, cameras: tuple[str, ...] = ("front", "wrist")) -> Path:
+CUBE_STATE = {"mean": torch.tensor([0.0, 0.2, 0.02, 1.0, 0.0, 0.0, 0.0]), "std": torch.full((7,), 0.05)}
+"""Statistics of the lift env's cube pose (`observation.environment_state`: centre [m], quaternion)."""
+
+
+def save_act(folder: Path, cameras: tuple[str, ...] = ("front", "wrist"), environment_state: bool = False) -> Path:
+    """A small ACT; with `environment_state` it also reads the lift env's cube pose (7,)."""
     inputs, outputs = features(cameras)
+    if environment_state:
+        inputs["observation.environment_state"] = PolicyFeature(FeatureType.ENV, (7,))
     config = ACTConfig(
         input_features=inputs, output_features=outputs, device="cpu", pretrained_backbone_weights=None,
         chunk_size=10, n_action_steps=10, dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1,
         n_decoder_layers=1, use_vae=False,
     )  # fmt: skip
-    return _save(ACTPolicy(config), folder, cameras)
+    return _save(ACTPolicy(config), folder, cameras, environment_state)
 
 
 def save_diffusion(folder: Path, cameras: tuple[str, ...] = ("front",)) -> Path:
@@ -61,11 +68,12 @@ def save_diffusion(folder: Path, cameras: tuple[str, ...] = ("front",)) -> Path:
     return _save(DiffusionPolicy(config), folder, cameras)
 
 
-def _save(policy, folder: Path, cameras: tuple[str, ...]) -> Path:
+def _save(policy, folder: Path, cameras: tuple[str, ...], environment_state: bool = False) -> Path:
     torch.manual_seed(0)
     for parameter in policy.parameters():  # small random weights: actions stay near the statistics' mean
         nn.init.normal_(parameter, std=0.02)
-    preprocessor, postprocessor = make_pre_post_processors(policy.config, dataset_stats=stats(cameras))
+    dataset_stats = stats(cameras) | ({"observation.environment_state": CUBE_STATE} if environment_state else {})
+    preprocessor, postprocessor = make_pre_post_processors(policy.config, dataset_stats=dataset_stats)
     policy.save_pretrained(folder)
     preprocessor.save_pretrained(folder)
     postprocessor.save_pretrained(folder)
