@@ -94,14 +94,28 @@ class EvalWorld:
     """What a job needs to run episodes of one world and condition: the env, spaces, curves, normalisation."""
 
     def __init__(
-        self, world: str, condition: str, curves: CapacityModel | None = None, variant: str = "sts3215_c001"
+        self,
+        world: str,
+        condition: str,
+        curves: CapacityModel | None = None,
+        variant: str = "sts3215_c001",
+        step_scale: float = 1.0,
     ) -> None:
         if world not in ("action", "physical"):
             raise ValueError(f"world={world!r} must be action or physical")
+        if not step_scale > 0:
+            raise ValueError(f"step_scale={step_scale!r} must be a positive multiple of the saturation step")
         self.world, self.condition, self.variant = world, condition, variant
         self.twin_config = TwinConfig(variant=variant)
         self.env = So101LiftEnv(self.twin_config, render_mode=None)
-        self.action_space = So101ActionSpace.for_servo(variant)
+        saturation = So101ActionSpace.for_servo(variant)
+        # `step_scale` multiplies the arm joints' s (the sweep); the gripper passes through at its own scale.
+        self.action_space = replace(
+            saturation,
+            step_scale=tuple(
+                s if j in saturation.passthrough_indices else s * step_scale for j, s in enumerate(saturation.step_scale)
+            ),
+        )
         self.state_space = So101StateSpace.for_servo(variant)
         self.normalization = TelemetryNormalization.load(variant)
         self.max_temperature_c = float(load_variant(variant).register_values.get("Max_Temperature_Limit", 70))
@@ -197,16 +211,19 @@ def run_block(
     device: str = "cpu",
     alpha: float | None = None,
     gamma_max: float | None = None,
+    step_scale: float = 1.0,
 ) -> list[dict[str, Any]]:
     """The job of one (world, condition, method) block: its episodes, one per seed, as JSON-ready dicts.
 
     Module-level with plain arguments (`curves` as `CapacityModel.to_dict()`) so an executor can pickle it.
+    `alpha`, `gamma_max` replace an adapter's deployment bounds and `step_scale` multiplies the arm joints'
+    step scale (the sweep).
     """
     import torch
 
     torch.set_num_threads(1)  # batch-1 adapter calls: a second thread only waits on a shared CPU
     model = None if curves is None else CapacityModel.from_dict(curves)
-    env_world = EvalWorld(world, condition, model)
+    env_world = EvalWorld(world, condition, model, step_scale=step_scale)
     try:
         rectifier = make_rectifier(
             method, env_world.curves, None if adapter is None else Path(adapter), alpha=alpha, gamma_max=gamma_max

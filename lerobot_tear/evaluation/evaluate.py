@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import platform
 import time
@@ -80,6 +81,15 @@ class EvalConfig:
     mismatch: bool = True
     # Held-out curve triples of the mismatch study (the paper: 8).
     mismatch_curves: int = HELDOUT_COUNT
+    # Also sweep TeAR's deployment bounds (α, γmax) and the step scale over the stressed conditions (the paper's
+    # bound-selection grid, its appendix "Selection of correction bounds"), as gain over the base at each scale.
+    sweep: bool = False
+    # Residual bounds α of the sweep (the paper's default 0.30).
+    sweep_alpha: list[float] = field(default_factory=lambda: [0.1, 0.3, 0.5])
+    # Gain bounds γmax of the sweep (the paper's default 0.75).
+    sweep_gamma_max: list[float] = field(default_factory=lambda: [0.5, 0.75, 1.0])
+    # Step scales of the sweep, as multiples of the saturation step (1 = 20.9° on the 5 V twin).
+    sweep_step_scale: list[float] = field(default_factory=lambda: [1.0])
     # A reduced run in a few minutes: one seed, 2 episodes per cell, 2 mismatch curves.
     quick: bool = False
     # Where results go (results.json, table.md, figures/, jobs/).
@@ -103,6 +113,13 @@ class EvalConfig:
             raise ValueError(f"seeds={self.seeds!r} must be distinct whole numbers >= 0")
         if not 1 <= self.mismatch_curves <= HELDOUT_COUNT:
             raise ValueError(f"mismatch_curves={self.mismatch_curves!r} must be in 1..{HELDOUT_COUNT}")
+        for name, high in (("sweep_alpha", 1.0), ("sweep_gamma_max", 1.0), ("sweep_step_scale", math.inf)):
+            values = getattr(self, name)
+            if not values or any(not 0 < v <= high for v in values) or len(set(values)) != len(values):
+                bound = "positive numbers" if high == math.inf else f"numbers in (0, {high:g}] (TeAR's bounds)"
+                raise ValueError(f"{name}={values!r} must be distinct {bound}")
+        if self.sweep and self.tear is None:
+            raise ValueError("sweep=true sweeps TeAR's bounds: give --tear=<adapter folder>")
         for method in ADAPTER_METHODS:
             path = getattr(self, method)
             if path is not None and not Path(path).is_dir():
@@ -153,7 +170,22 @@ def plan(config: EvalConfig) -> list[EvalJob]:
                         kwargs = dict(world="action", condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
                                       adapter=config.adapter(method), curves=curve.to_dict(), **common)  # fmt: skip
                         jobs.append(EvalJob(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
+    if config.sweep:
+        stressed = [c for c in config.conditions if c in STRESSED]
+        for world in config.worlds:
+            for condition in stressed:
+                for scale in config.sweep_step_scale:
+                    cells = [("base", None, None)] + [("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max]
+                    for method, alpha, gamma in cells:
+                        for seed in config.seeds:
+                            kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
+                                          adapter=config.adapter(method), alpha=alpha, gamma_max=gamma, step_scale=scale, **common)  # fmt: skip
+                            jobs.append(EvalJob(f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}", run_block, kwargs))
     return jobs
+
+
+def _sweep_cell(scale: float, alpha: float | None, gamma: float | None) -> str:
+    return f"x{scale:g}/base" if alpha is None else f"x{scale:g}/a{alpha:g}_g{gamma:g}"
 
 
 def _job_path(out: Path, name: str) -> Path:
@@ -268,6 +300,25 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
     }
 
 
+def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any] | None:
+    """Per world and step scale: the mean stressed gain of TeAR over the base [pp] on the (α, γmax) grid,
+    rows α, columns γmax."""
+    if not config.sweep:
+        return None
+    stressed = [c for c in config.conditions if c in STRESSED]
+    grids: dict[str, Any] = {}
+    for world in config.worlds:
+        grids[world] = {}
+        for scale in config.sweep_step_scale:
+            base = {c: np.mean(_flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, None, None)}", config.seeds)) for c in stressed}
+            grids[world][f"{scale:g}"] = [
+                [100 * float(np.mean([np.mean(_flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, a, g)}", config.seeds)) - base[c] for c in stressed]))
+                 for g in config.sweep_gamma_max]
+                for a in config.sweep_alpha
+            ]  # fmt: skip
+    return {"alpha": config.sweep_alpha, "gamma_max": config.sweep_gamma_max, "conditions": stressed, "gain_pp": grids}
+
+
 def skipped_methods(config: EvalConfig) -> list[str]:
     return [m for m in config.methods if m not in config.runnable(config.methods)]
 
@@ -305,6 +356,14 @@ def markdown(summary: dict[str, Any]) -> str:
         for name, gain in mismatch["gains"].items():
             low, high = gain["ci95_pp"]
             lines.append(f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |")
+    sweep = summary.get("sweep")
+    if sweep:
+        for world, by_scale in sweep["gain_pp"].items():
+            for scale, grid in by_scale.items():
+                lines += ["", f"### Sweep: TeAR's mean stressed gain over the base (pp), world {world}, step scale ×{scale}", "",
+                          "| α \\ γmax | " + " | ".join(f"{g:g}" for g in sweep["gamma_max"]) + " |",
+                          "|---|" + "---|" * len(sweep["gamma_max"])]  # fmt: skip
+                lines += [f"| {a:g} | " + " | ".join(f"{v:+.1f}" for v in row) + " |" for a, row in zip(sweep["alpha"], grid)]
     if summary["skipped"]:
         lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
     return "\n".join(lines)
@@ -348,6 +407,21 @@ def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
         axes.set_title("Model mismatch: gain over the base per held-out curve triple", fontsize=9)
         axes.legend(fontsize=7)
         written.append(_save(figure, folder / "mismatch.png"))
+    sweep = summary.get("sweep")
+    if sweep:
+        for world, by_scale in sweep["gain_pp"].items():
+            for scale, grid in by_scale.items():
+                figure, axes = plt.subplots(figsize=(4.2, 3.4))
+                image = axes.imshow(np.asarray(grid), cmap="RdYlGn", origin="lower")
+                for (i, j), value in np.ndenumerate(np.asarray(grid)):
+                    axes.text(j, i, f"{value:+.1f}", ha="center", va="center", fontsize=8)
+                axes.set_xticks(range(len(sweep["gamma_max"])), [f"{g:g}" for g in sweep["gamma_max"]])
+                axes.set_yticks(range(len(sweep["alpha"])), [f"{a:g}" for a in sweep["alpha"]])
+                axes.set_xlabel("γmax")
+                axes.set_ylabel("α")
+                axes.set_title(f"TeAR − base, stressed mean (pp)\nworld {world}, step scale ×{scale}", fontsize=9)
+                figure.colorbar(image, ax=axes)
+                written.append(_save(figure, folder / f"sweep_{world}_x{scale}.png"))
     return written
 
 
@@ -377,6 +451,7 @@ def run(config: EvalConfig) -> dict[str, Any]:
         "skipped": skipped_methods(config),
         "table": summarize_table(config, results),
         "mismatch": summarize_mismatch(config, results),
+        "sweep": summarize_sweep(config, results),
         "machine": f"{platform.node()} ({os.cpu_count()} cores, load {os.getloadavg()[0]:.1f})",
         "jobs": len(jobs),
         "episodes": sum(len(v) for v in results.values()),

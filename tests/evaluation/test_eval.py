@@ -162,3 +162,35 @@ def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
     with pytest.raises(TrialSetupError, match=r"observation\.images\.front.*the lift env"):
         run(config)
     assert not (tmp_path / "run" / "jobs").exists()
+
+
+# --- the (α, γmax) and step-scale sweep ------------------------------------------------------------------------------
+
+
+def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
+    config = EvalConfig(worlds=["action"], conditions=["TCV_mod"], methods=["base", "tear"], seeds=[101],
+                        episodes=1, horizon=60, mismatch=False, sweep=True, sweep_alpha=[0.3],
+                        sweep_gamma_max=[0.75, 1.0], out=tmp_path, progress=False)  # fmt: skip
+    summary = run(config)
+    grid = summary["sweep"]["gain_pp"]["action"]["1"]
+    assert np.shape(grid) == (1, 2)  # rows α, columns γmax
+    table_gain = summary["table"]["action"]["stressed_gain"]["tear"]["delta_pp"]
+    assert grid[0][0] == pytest.approx(table_gain)  # (0.30, 0.75) is the demo adapter's own deployment bound
+    assert (tmp_path / "figures" / "sweep_action_x1.png").exists()
+    assert "### Sweep" in (tmp_path / "table.md").read_text()
+
+
+def test_load_adapter_with_other_bounds_keeps_the_weights():
+    from lerobot_tear.evaluation.methods import load_adapter
+    from lerobot_tear.paths import CHECKPOINTS
+
+    own = load_adapter(CHECKPOINTS / "tear_lift_demo")
+    swept = load_adapter(CHECKPOINTS / "tear_lift_demo", alpha=0.1, gamma_max=1.0)
+    assert (swept.config.alpha, swept.config.gamma_max_deploy) == (0.1, 1.0)
+    for (name, a), (_, b) in zip(own.state_dict().items(), swept.state_dict().items()):
+        assert a.equal(b), name
+
+
+def test_sweep_bounds_outside_tears_reach_are_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"sweep_gamma_max=\[1.5\] must be distinct numbers in \(0, 1\]"):
+        EvalConfig(sweep=True, sweep_gamma_max=[1.5], out=tmp_path)
