@@ -11,9 +11,11 @@ Studies (both on the lift env; the base is the scripted `LiftExpert` or a LeRobo
   the nominal curves TeAR was trained on, under hot, T_mod, TC_mod and TCV_mod; the gains TeAR − base and
   TeAR − assumed inverse with 95 % curve-bootstrap intervals.
 
-One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`).
-Every finished job is written to `<out>/jobs/` at once (atomically), so Ctrl-C keeps it and a rerun with
-the same flags skips it; `results.json`, `table.md` and `figures/*.png` are rewritten at the end.
+One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`),
+run by `--executor` (local worker processes by default, or Ray). Every finished job writes itself to
+`<out>/jobs/` (atomically), so Ctrl-C keeps it and a rerun with the same flags skips it; a job that fails on
+every attempt is named with its traceback and nothing finished is lost. `results.json`, `table.md` and
+`figures/*.png` are rewritten at the end.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ import math
 import os
 import platform
 import time
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -35,6 +36,7 @@ from lerobot_tear.degradation.sampler import HELDOUT_COUNT, HELDOUT_FAMILIES, HE
 from lerobot_tear.envs.task import HORIZON_TICKS
 from lerobot_tear.evaluation.conditions import CONDITIONS, NOMINAL_CONDITION, STRESSED, WORLDS
 from lerobot_tear.evaluation.episodes import make_base, run_block
+from lerobot_tear.evaluation.executor import ExecutorConfig, Job, JobsFailed, LocalExecutorConfig
 from lerobot_tear.evaluation.methods import ADAPTER_METHODS, METHODS, check_methods
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
@@ -94,6 +96,9 @@ class EvalConfig:
     quick: bool = False
     # Where results go (results.json, table.md, figures/, jobs/).
     out: Path = Path("outputs/eval")
+    # Where jobs run: --executor.type=local (worker processes; --executor.workers=1 in this process) or
+    # --executor.type=ray --executor.address=<cluster>.
+    executor: ExecutorConfig = field(default_factory=LocalExecutorConfig)
     # Progress bar.
     progress: bool = True
 
@@ -136,20 +141,11 @@ class EvalConfig:
         return [m for m in methods if m not in ADAPTER_METHODS or getattr(self, m) is not None]
 
 
-@dataclass(frozen=True)
-class EvalJob:
-    """One block of paired episodes; `name` identifies it in jobs/ (and in an executor's report)."""
-
-    name: str
-    fn: Callable[..., Any]
-    kwargs: dict[str, Any]
-
-
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed * EPISODE_SEED_STRIDE + k for k in range(episodes)]
 
 
-def plan(config: EvalConfig) -> list[EvalJob]:
+def plan(config: EvalConfig) -> list[Job]:
     """Every job of the evaluation, the table's first."""
     jobs = []
     policy = None if config.policy.path is None else str(config.policy.path)
@@ -160,7 +156,7 @@ def plan(config: EvalConfig) -> list[EvalJob]:
                 for seed in config.seeds:
                     kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
                                   adapter=config.adapter(method), **common)  # fmt: skip
-                    jobs.append(EvalJob(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
+                    jobs.append(Job(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
     if config.mismatch:
         curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)[: config.mismatch_curves]
         for index, curve in enumerate(curves):
@@ -169,7 +165,7 @@ def plan(config: EvalConfig) -> list[EvalJob]:
                     for seed in config.seeds:
                         kwargs = dict(world="action", condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
                                       adapter=config.adapter(method), curves=curve.to_dict(), **common)  # fmt: skip
-                        jobs.append(EvalJob(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
+                        jobs.append(Job(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
     if config.sweep:
         stressed = [c for c in config.conditions if c in STRESSED]
         for world in config.worlds:
@@ -180,7 +176,7 @@ def plan(config: EvalConfig) -> list[EvalJob]:
                         for seed in config.seeds:
                             kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
                                           adapter=config.adapter(method), alpha=alpha, gamma_max=gamma, step_scale=scale, **common)  # fmt: skip
-                            jobs.append(EvalJob(f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}", run_block, kwargs))
+                            jobs.append(Job(f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}", run_block, kwargs))
     return jobs
 
 
@@ -199,27 +195,40 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(temporary, path)
 
 
-def run_jobs(config: EvalConfig, jobs: list[EvalJob]) -> dict[str, list[dict[str, Any]]]:
-    """Run every job not finished before (same name and arguments), saving each as it finishes."""
-    from tqdm import tqdm
+def saved_block(*, job_file: str, **kwargs: Any) -> list[dict[str, Any]]:
+    """`run_block(**kwargs)`, its episodes also written to `job_file` as soon as they are done (atomically),
+    by the worker itself: an interrupted run keeps every finished job."""
+    episodes = run_block(**kwargs)
+    _write_atomic(Path(job_file), json.dumps({"kwargs": kwargs, "episodes": episodes}))
+    return episodes
 
+
+def run_jobs(config: EvalConfig, jobs: list[Job]) -> dict[str, list[dict[str, Any]]]:
+    """Run every job not finished before (same name and arguments) on the executor; each saves itself."""
     results: dict[str, list[dict[str, Any]]] = {}
     todo = []
     for job in jobs:
         path = _job_path(config.out, job.name)
         if path.exists():
             saved = json.loads(path.read_text())
-            if saved.get("kwargs") == json.loads(json.dumps(job.kwargs)):
+            if saved.get("kwargs") == json.loads(json.dumps(dict(job.kwargs))):
                 results[job.name] = saved["episodes"]
                 continue
-        todo.append(job)
+        todo.append(Job(job.name, saved_block, {**job.kwargs, "job_file": str(path)}))
     if len(todo) < len(jobs):
         logger.info("%d of %d jobs finished before in %s: kept", len(jobs) - len(todo), len(jobs), config.out)
-    for job in tqdm(todo, desc="eval jobs", disable=not config.progress, unit="job"):
-        episodes = job.fn(**job.kwargs)
-        _write_atomic(_job_path(config.out, job.name), json.dumps({"kwargs": job.kwargs, "episodes": episodes}))
-        results[job.name] = episodes
+    try:
+        results |= config.executor.run(todo, progress=config.progress, desc="eval jobs")
+    except JobsFailed as failure:
+        raise EvalJobsFailed(
+            f"{failure}\nThe {len(results) + len(failure.completed)} finished jobs are kept in {config.out / 'jobs'}; "
+            "fix the cause and run the same command again to run the failed ones"
+        ) from failure
     return results
+
+
+class EvalJobsFailed(RuntimeError):
+    """Some evaluation jobs failed on every attempt (named in the message); the finished ones are saved."""
 
 
 # --- summaries ----------------------------------------------------------------------------------------------

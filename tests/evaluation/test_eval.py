@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -19,10 +20,15 @@ from lerobot_tear.evaluation.conditions import (
     episode_telemetry,
     physical_setting,
 )
-from lerobot_tear.evaluation.evaluate import EvalConfig, plan, run
+from lerobot_tear.evaluation.evaluate import EvalConfig, EvalJobsFailed, plan, run
+from lerobot_tear.evaluation.executor import LocalExecutorConfig
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+
+
+SERIAL = LocalExecutorConfig(workers=1)
+"""Jobs in the test's own process: no worker start-up on a shared machine (the executor has its own tests)."""
 
 
 # --- conditions ------------------------------------------------------------------------------------------------
@@ -98,11 +104,14 @@ def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp
     assert evaluate.skipped_methods(config) == ["dr_tear", "no_telemetry"]
     seeds = {job.kwargs["method"]: job.kwargs["seeds"] for job in plan(config)}
     assert all(s == [5000, 5001] for s in seeds.values())  # the same episodes for every method
+    mismatch = EvalConfig(worlds=["action"], conditions=["cool"], seeds=[5], mismatch=True, out=tmp_path)
+    for job in plan(mismatch):
+        pickle.dumps(job)  # what a worker process or a Ray task receives
 
 
 def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
     config = EvalConfig(worlds=["action"], conditions=["cool"], methods=["base"], seeds=[1], episodes=1,
-                        horizon=5, mismatch=False, out=tmp_path, progress=False)  # fmt: skip
+                        horizon=5, mismatch=False, out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
     first = run(config)
     assert first["episodes"] == 1 and (tmp_path / "jobs" / "table__action__cool__base__s1.json").exists()
 
@@ -113,7 +122,7 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
     again = run(config)
     assert again["table"] == first["table"]
     changed = EvalConfig(**{**config.__dict__, "horizon": 6})  # other arguments: the job runs again
-    with pytest.raises(AssertionError, match="ran again"):
+    with pytest.raises(EvalJobsFailed, match=r"table/action/cool/base/s1: AssertionError: a finished job ran again"):
         run(changed)
 
 
@@ -124,7 +133,7 @@ def test_acceptance_identical_nominal_trajectories_and_tear_above_the_base_when_
     """World (a), the paper's protocol, at reduced size: one evaluation seed, one paired episode per condition.
     A regression guard at these seeds, not a measurement (docs/results.md has the larger run)."""
     config = EvalConfig(worlds=["action"], methods=["base", "tear"], seeds=[101], episodes=1, mismatch=False,
-                        out=tmp_path, progress=False)  # fmt: skip
+                        out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
     summary = run(config)
     table = summary["table"]["action"]
     assert table["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
@@ -147,7 +156,7 @@ def test_a_lerobot_checkpoint_is_the_base_when_given(tmp_path):
     save_act(tmp_path / "act", cameras=(), environment_state=True)  # state and cube pose: what the lift env gives
     config = EvalConfig(policy=PolicyConfig(path=tmp_path / "act"), worlds=["action"], conditions=["cool"],
                         methods=["base", "tear"], seeds=[1], episodes=1, horizon=3, mismatch=False,
-                        out=tmp_path / "run", progress=False)  # fmt: skip
+                        out=tmp_path / "run", progress=False, executor=SERIAL)  # fmt: skip
     summary = run(config)
     assert summary["base_policy"].startswith("act (")
     assert summary["table"]["action"]["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
@@ -170,7 +179,7 @@ def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
 def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
     config = EvalConfig(worlds=["action"], conditions=["TCV_mod"], methods=["base", "tear"], seeds=[101],
                         episodes=1, horizon=60, mismatch=False, sweep=True, sweep_alpha=[0.3],
-                        sweep_gamma_max=[0.75, 1.0], out=tmp_path, progress=False)  # fmt: skip
+                        sweep_gamma_max=[0.75, 1.0], out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
     summary = run(config)
     grid = summary["sweep"]["gain_pp"]["action"]["1"]
     assert np.shape(grid) == (1, 2)  # rows α, columns γmax
