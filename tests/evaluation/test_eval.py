@@ -224,3 +224,11 @@ def test_load_adapter_with_other_bounds_keeps_the_weights():
 def test_sweep_bounds_outside_tears_reach_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"sweep_gamma_max=\[1.5\] must be distinct numbers in \(0, 1\]"):
         EvalConfig(sweep=True, sweep_gamma_max=[1.5], out=tmp_path)
+
+
+def test_the_command_refuses_a_bad_flag_with_exit_code_2_and_makes_nothing(tmp_path, capsys):
+    from lerobot_tear.cli.main import main
+
+    assert main(["eval", "--episodes=0", f"--out={tmp_path / 'run'}"]) == 2
+    assert "episodes=0 must be a positive whole number" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
