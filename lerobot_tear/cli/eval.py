@@ -9,7 +9,8 @@ docs/results.md.
         --dr_tear=outputs/train/dr/adapter --no_telemetry=outputs/train/notel/adapter --out=outputs/eval/a
     # Go on after Ctrl-C: the same command again (finished jobs in <out>/jobs are kept and skipped).
 
-Writes <out>/results.json, <out>/table.md (Table I's layout), <out>/figures/*.png.
+Writes <out>/results.json, <out>/table.md (Table I's layout), <out>/figures/*.png and, for the first episode of
+--rrd_conditions × --rrd_methods (default cool and hot, base and TeAR), <out>/rrd/<world>_<condition>_<method>.rrd.
 """
 
 from __future__ import annotations
@@ -30,4 +31,6 @@ def main(argv: Sequence[str], prog: str = "lerobot-tear eval") -> int:
         ) from None
     print("\n" + markdown(summary))
     print(f"\nResults: {config.out / RESULTS_JSON}, {config.out / TABLE_MD}, figures in {config.out / 'figures'}")
+    if (config.out / "rrd").is_dir():
+        print(f"Recordings: {config.out / 'rrd'} (open one with: rerun <file>.rrd)")
     return 0

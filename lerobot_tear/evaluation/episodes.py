@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from lerobot_tear.control.tick import ControlTick, TickSink
 from lerobot_tear.degradation.action_model import SO101_GROUPS, GroupedActionDegradation
 from lerobot_tear.degradation.curves import NOMINAL, CapacityModel
 from lerobot_tear.degradation.physical import physical_capacity_model
@@ -88,6 +89,14 @@ BasePolicy = LiftExpert | LeRobotEnvPolicy
 def make_base(policy_path: str | None, fps: int = 30, device: str = "cpu") -> BasePolicy:
     """The frozen base: the scripted lift expert, or the LeRobot checkpoint at `policy_path`."""
     return LiftExpert(fps=float(fps)) if policy_path is None else LeRobotEnvPolicy(Path(policy_path), device)
+
+
+def _recording(path: Path) -> TickSink:
+    from lerobot_tear.viz.config import DisplayConfig
+    from lerobot_tear.viz.sink import RerunSink
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return RerunSink(DisplayConfig(mode="save", rrd=path, overwrite=True), session=path.stem, scene="scene.xml")
 
 
 class EvalWorld:
@@ -156,8 +165,10 @@ def run_episode(
     rectifier: GuardedRectifier,
     seed: int,
     horizon: int = HORIZON_TICKS,
+    sink: TickSink | None = None,
 ) -> EpisodeResult:
-    """One paired episode of `base` behind `rectifier` in `world` (see the module docstring)."""
+    """One paired episode of `base` behind `rectifier` in `world` (see the module docstring); every tick also
+    goes to `sink` (a `RerunSink`), with the telemetry the rectifier read as extras `rectifier_T/C/V`."""
     env, actions = world.env, world.action_space
     observation, normalization = world.reset(seed)
     telemetry = episode_telemetry(world.condition, seed) if world.world == "action" else None
@@ -182,6 +193,12 @@ def run_episode(
             rectifier.observe(executed)
         else:
             rectifier.observe(actions.to_action(env.record.position, position))
+        if sink is not None:
+            sink.write(
+                ControlTick(0, ticks - 1, record, goal, env.sent_goal.copy(), out.gate, out.fault,
+                            joint_angles_rad=env.twin.joint_positions(0),
+                            extras={f"rectifier_{c}": tau[:, i] for i, c in enumerate("TCV")})
+            )  # fmt: skip
         digest.update(position.tobytes())
         digest.update(env.sent_goal.tobytes())
         gates.append(out.gate[: len(JOINTS) - 1])
@@ -212,12 +229,13 @@ def run_block(
     alpha: float | None = None,
     gamma_max: float | None = None,
     step_scale: float = 1.0,
+    rrd: str | None = None,
 ) -> list[dict[str, Any]]:
     """The job of one (world, condition, method) block: its episodes, one per seed, as JSON-ready dicts.
 
     Module-level with plain arguments (`curves` as `CapacityModel.to_dict()`) so an executor can pickle it.
     `alpha`, `gamma_max` replace an adapter's deployment bounds and `step_scale` multiplies the arm joints'
-    step scale (the sweep).
+    step scale (the sweep). With `rrd`, the block's first episode is also saved there as a Rerun recording.
     """
     import torch
 
@@ -229,6 +247,18 @@ def run_block(
             method, env_world.curves, None if adapter is None else Path(adapter), alpha=alpha, gamma_max=gamma_max
         )
         base = make_base(policy_path, fps, device)
-        return [asdict(run_episode(env_world, base, rectifier, int(seed), horizon)) for seed in seeds]
+        episodes = []
+        for k, seed in enumerate(seeds):
+            sink = _recording(Path(rrd)) if rrd is not None and k == 0 else None
+            try:
+                if sink is not None:
+                    sink.begin_episode(0)
+                episodes.append(asdict(run_episode(env_world, base, rectifier, int(seed), horizon, sink)))
+                if sink is not None:
+                    sink.end_episode(0)
+            finally:
+                if sink is not None:
+                    sink.close()
+        return episodes
     finally:
         env_world.close()

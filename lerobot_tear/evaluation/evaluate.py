@@ -15,7 +15,8 @@ One job is one (study, world, condition, method, evaluation seed) block of episo
 run by `--executor` (local worker processes by default, or Ray). Every finished job writes itself to
 `<out>/jobs/` (atomically), so Ctrl-C keeps it and a rerun with the same flags skips it; a job that fails on
 every attempt is named with its traceback and nothing finished is lost. `results.json`, `table.md` and
-`figures/*.png` are rewritten at the end.
+`figures/*.png` are rewritten at the end; a few episodes are saved as Rerun recordings in `rrd/`
+(`--rrd_conditions`, `--rrd_methods`; open one with `rerun <file>` or `lerobot-tear replay`).
 """
 
 from __future__ import annotations
@@ -96,6 +97,9 @@ class EvalConfig:
     quick: bool = False
     # Where results go (results.json, table.md, figures/, jobs/).
     out: Path = Path("outputs/eval")
+    # Conditions and methods whose first episode (first evaluation seed) is saved as <out>/rrd/<world>_<condition>_<method>.rrd.
+    rrd_conditions: list[str] = field(default_factory=lambda: ["cool", "hot"])
+    rrd_methods: list[str] = field(default_factory=lambda: ["base", "tear"])
     # Where jobs run: --executor.type=local (worker processes; --executor.workers=1 in this process) or
     # --executor.type=ray --executor.address=<cluster>.
     executor: ExecutorConfig = field(default_factory=LocalExecutorConfig)
@@ -110,6 +114,9 @@ class EvalConfig:
             if unknown or not values or len(set(values)) != len(values):
                 raise ValueError(f"{name}={values!r}: give each of {list(known)} at most once (unknown: {unknown})")
         check_methods(self.methods)
+        for name, values, known in (("rrd_conditions", self.rrd_conditions, CONDITIONS), ("rrd_methods", self.rrd_methods, METHODS)):
+            if any(v not in known for v in values):
+                raise ValueError(f"{name}={values!r}: choose among {list(known)} (or give [] for no recordings)")
         for name in ("episodes", "horizon"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -156,6 +163,8 @@ def plan(config: EvalConfig) -> list[Job]:
                 for seed in config.seeds:
                     kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
                                   adapter=config.adapter(method), **common)  # fmt: skip
+                    if seed == config.seeds[0] and condition in config.rrd_conditions and method in config.rrd_methods:
+                        kwargs["rrd"] = str(config.out / "rrd" / f"{world}_{condition}_{method}.rrd")
                     jobs.append(Job(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
     if config.mismatch:
         curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)[: config.mismatch_curves]

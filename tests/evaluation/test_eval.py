@@ -26,6 +26,8 @@ from lerobot_tear.evaluation.executor import LocalExecutorConfig
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.viz.entities import command_path
+from lerobot_tear.viz.rrd import read_rrd
 
 
 SERIAL = LocalExecutorConfig(workers=1)
@@ -114,6 +116,9 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
     config = EvalConfig(worlds=["action"], conditions=["cool"], methods=["base"], seeds=[1], episodes=1,
                         horizon=5, mismatch=False, out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
     first = run(config)
+    recording = read_rrd(tmp_path / "rrd" / "action_cool_base.rrd").recordings[0]  # the first cool episode
+    frames, _ = recording.scalars(command_path("shoulder_lift", "sent"))
+    np.testing.assert_array_equal(frames, np.arange(5))  # every one of its 5 ticks
     assert first["episodes"] == 1 and (tmp_path / "jobs" / "table__action__cool__base__s1.json").exists()
 
     def must_not_run(**kwargs):
