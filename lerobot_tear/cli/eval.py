@@ -30,7 +30,9 @@ def main(argv: Sequence[str], prog: str = "lerobot-tear eval") -> int:
             f"finished jobs are kept in {config.out / 'jobs'}; run the same command again to go on"
         ) from None
     print("\n" + markdown(summary))
-    print(f"\nResults: {config.out / RESULTS_JSON}, {config.out / TABLE_MD}, figures in {config.out / 'figures'}")
+    print(
+        f"\nResults: {config.out / RESULTS_JSON}, {config.out / TABLE_MD}, figures in {config.out / 'figures'}"
+    )
     if (config.out / "rrd").is_dir():
         print(f"Recordings: {config.out / 'rrd'} (open one with: rerun <file>.rrd)")
     return 0

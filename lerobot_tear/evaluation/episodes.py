@@ -23,7 +23,7 @@ import hashlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -65,7 +65,10 @@ class LeRobotEnvPolicy:
     """A LeRobot policy checkpoint on the lift env: the env's observation as the LeRobot features
     `observation.state` (six positions) and `observation.environment_state` (cube pose); no cameras."""
 
-    PROVIDED = {"observation.state": (6,), "observation.environment_state": (7,)}
+    PROVIDED: ClassVar[dict[str, tuple[int, ...]]] = {
+        "observation.state": (6,),
+        "observation.environment_state": (7,),
+    }
 
     def __init__(self, path: Path, device: str = "cpu") -> None:
         self.policy = LeRobotPolicy(Path(path), device)
@@ -96,7 +99,9 @@ def _recording(path: Path) -> TickSink:
     from lerobot_tear.viz.sink import RerunSink
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    return RerunSink(DisplayConfig(mode="save", rrd=path, overwrite=True), session=path.stem, scene="scene.xml")
+    return RerunSink(
+        DisplayConfig(mode="save", rrd=path, overwrite=True), session=path.stem, scene="scene.xml"
+    )
 
 
 class EvalWorld:
@@ -122,14 +127,17 @@ class EvalWorld:
         self.action_space = replace(
             saturation,
             step_scale=tuple(
-                s if j in saturation.passthrough_indices else s * step_scale for j, s in enumerate(saturation.step_scale)
+                s if j in saturation.passthrough_indices else s * step_scale
+                for j, s in enumerate(saturation.step_scale)
             ),
         )
         self.state_space = So101StateSpace.for_servo(variant)
         self.normalization = TelemetryNormalization.load(variant)
         self.max_temperature_c = float(load_variant(variant).register_values.get("Max_Temperature_Limit", 70))
         # The curves that degrade the command (world a) and that the oracle knows (both worlds).
-        self.curves = (curves or NOMINAL) if world == "action" else physical_capacity_model(load_variant(variant))
+        self.curves = (
+            (curves or NOMINAL) if world == "action" else physical_capacity_model(load_variant(variant))
+        )
         self.degradation = GroupedActionDegradation(len(JOINTS), SO101_GROUPS, self.curves)
 
     def close(self) -> None:
@@ -141,7 +149,11 @@ class EvalWorld:
         normalization = self.normalization
         if self.world == "physical":
             setting = physical_setting(self.condition, seed, self.max_temperature_c)
-            supply = None if setting.supply_ratio is None else setting.supply_ratio * self.normalization.nominal_voltage_v
+            supply = (
+                None
+                if setting.supply_ratio is None
+                else setting.supply_ratio * self.normalization.nominal_voltage_v
+            )
             self.env.twin_config = replace(
                 self.twin_config, initial_temperature_c=setting.initial_temperature_c, supply_v=supply
             )
@@ -195,10 +207,18 @@ def run_episode(
             rectifier.observe(actions.to_action(env.record.position, position))
         if sink is not None:
             sink.write(
-                ControlTick(0, ticks - 1, record, goal, env.sent_goal.copy(), out.gate, out.fault,
-                            joint_angles_rad=env.twin.joint_positions(0),
-                            extras={f"rectifier_{c}": tau[:, i] for i, c in enumerate("TCV")})
-            )  # fmt: skip
+                ControlTick(
+                    0,
+                    ticks - 1,
+                    record,
+                    goal,
+                    env.sent_goal.copy(),
+                    out.gate,
+                    out.fault,
+                    joint_angles_rad=env.twin.joint_positions(0),
+                    extras={f"rectifier_{c}": tau[:, i] for i, c in enumerate("TCV")},
+                )
+            )
         digest.update(position.tobytes())
         digest.update(env.sent_goal.tobytes())
         gates.append(out.gate[: len(JOINTS) - 1])
@@ -244,7 +264,11 @@ def run_block(
     env_world = EvalWorld(world, condition, model, step_scale=step_scale)
     try:
         rectifier = make_rectifier(
-            method, env_world.curves, None if adapter is None else Path(adapter), alpha=alpha, gamma_max=gamma_max
+            method,
+            env_world.curves,
+            None if adapter is None else Path(adapter),
+            alpha=alpha,
+            gamma_max=gamma_max,
         )
         base = make_base(policy_path, fps, device)
         episodes = []

@@ -108,15 +108,29 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         if self.quick:
-            self.seeds, self.episodes, self.mismatch_curves = self.seeds[:1], min(self.episodes, 2), min(self.mismatch_curves, 2)
-        for name, values, known in (("worlds", self.worlds, WORLDS), ("conditions", self.conditions, CONDITIONS)):
+            self.seeds, self.episodes, self.mismatch_curves = (
+                self.seeds[:1],
+                min(self.episodes, 2),
+                min(self.mismatch_curves, 2),
+            )
+        for name, values, known in (
+            ("worlds", self.worlds, WORLDS),
+            ("conditions", self.conditions, CONDITIONS),
+        ):
             unknown = [v for v in values if v not in known]
             if unknown or not values or len(set(values)) != len(values):
-                raise ValueError(f"{name}={values!r}: give each of {list(known)} at most once (unknown: {unknown})")
+                raise ValueError(
+                    f"{name}={values!r}: give each of {list(known)} at most once (unknown: {unknown})"
+                )
         check_methods(self.methods)
-        for name, values, known in (("rrd_conditions", self.rrd_conditions, CONDITIONS), ("rrd_methods", self.rrd_methods, METHODS)):
+        for name, values, known in (
+            ("rrd_conditions", self.rrd_conditions, CONDITIONS),
+            ("rrd_methods", self.rrd_methods, METHODS),
+        ):
             if any(v not in known for v in values):
-                raise ValueError(f"{name}={values!r}: choose among {list(known)} (or give [] for no recordings)")
+                raise ValueError(
+                    f"{name}={values!r}: choose among {list(known)} (or give [] for no recordings)"
+                )
         for name in ("episodes", "horizon"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -128,14 +142,18 @@ class EvalConfig:
         for name, high in (("sweep_alpha", 1.0), ("sweep_gamma_max", 1.0), ("sweep_step_scale", math.inf)):
             values = getattr(self, name)
             if not values or any(not 0 < v <= high for v in values) or len(set(values)) != len(values):
-                bound = "positive numbers" if high == math.inf else f"numbers in (0, {high:g}] (TeAR's bounds)"
+                bound = (
+                    "positive numbers" if high == math.inf else f"numbers in (0, {high:g}] (TeAR's bounds)"
+                )
                 raise ValueError(f"{name}={values!r} must be distinct {bound}")
         if self.sweep and self.tear is None:
             raise ValueError("sweep=true sweeps TeAR's bounds: give --tear=<adapter folder>")
         for method in ADAPTER_METHODS:
             path = getattr(self, method)
             if path is not None and not Path(path).is_dir():
-                raise ValueError(f"--{method}={path}: no such adapter folder (give what `lerobot-tear train` wrote)")
+                raise ValueError(
+                    f"--{method}={path}: no such adapter folder (give what `lerobot-tear train` wrote)"
+                )
         self.out = Path(self.out)
         check_output_dir("out", self.out)
 
@@ -156,14 +174,24 @@ def plan(config: EvalConfig) -> list[Job]:
     """Every job of the evaluation, the table's first."""
     jobs = []
     policy = None if config.policy.path is None else str(config.policy.path)
-    common = dict(horizon=config.horizon, policy_path=policy, device=config.policy.device)
+    common = {"horizon": config.horizon, "policy_path": policy, "device": config.policy.device}
     for world in config.worlds:
         for condition in config.conditions:
             for method in config.runnable(config.methods):
                 for seed in config.seeds:
-                    kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
-                                  adapter=config.adapter(method), **common)  # fmt: skip
-                    if seed == config.seeds[0] and condition in config.rrd_conditions and method in config.rrd_methods:
+                    kwargs = dict(
+                        world=world,
+                        condition=condition,
+                        method=method,
+                        seeds=episode_seeds(seed, config.episodes),
+                        adapter=config.adapter(method),
+                        **common,
+                    )
+                    if (
+                        seed == config.seeds[0]
+                        and condition in config.rrd_conditions
+                        and method in config.rrd_methods
+                    ):
                         kwargs["rrd"] = str(config.out / "rrd" / f"{world}_{condition}_{method}.rrd")
                     jobs.append(Job(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
     if config.mismatch:
@@ -172,20 +200,44 @@ def plan(config: EvalConfig) -> list[Job]:
             for condition in MISMATCH_CONDITIONS:
                 for method in config.runnable([m for m in MISMATCH_METHODS if m in config.methods]):
                     for seed in config.seeds:
-                        kwargs = dict(world="action", condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
-                                      adapter=config.adapter(method), curves=curve.to_dict(), **common)  # fmt: skip
+                        kwargs = dict(
+                            world="action",
+                            condition=condition,
+                            method=method,
+                            seeds=episode_seeds(seed, config.episodes),
+                            adapter=config.adapter(method),
+                            curves=curve.to_dict(),
+                            **common,
+                        )
                         jobs.append(Job(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
     if config.sweep:
         stressed = [c for c in config.conditions if c in STRESSED]
         for world in config.worlds:
             for condition in stressed:
                 for scale in config.sweep_step_scale:
-                    cells = [("base", None, None)] + [("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max]
+                    cells = [("base", None, None)] + [
+                        ("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max
+                    ]
                     for method, alpha, gamma in cells:
                         for seed in config.seeds:
-                            kwargs = dict(world=world, condition=condition, method=method, seeds=episode_seeds(seed, config.episodes),
-                                          adapter=config.adapter(method), alpha=alpha, gamma_max=gamma, step_scale=scale, **common)  # fmt: skip
-                            jobs.append(Job(f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}", run_block, kwargs))
+                            kwargs = dict(
+                                world=world,
+                                condition=condition,
+                                method=method,
+                                seeds=episode_seeds(seed, config.episodes),
+                                adapter=config.adapter(method),
+                                alpha=alpha,
+                                gamma_max=gamma,
+                                step_scale=scale,
+                                **common,
+                            )
+                            jobs.append(
+                                Job(
+                                    f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}",
+                                    run_block,
+                                    kwargs,
+                                )
+                            )
     return jobs
 
 
@@ -243,11 +295,19 @@ class EvalJobsFailed(RuntimeError):
 # --- summaries ----------------------------------------------------------------------------------------------
 
 
-def _by_seed(results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int]) -> dict[int, list[bool]]:
-    return {seed: [e["success"] for e in results[f"{prefix}/s{seed}"]] for seed in seeds if f"{prefix}/s{seed}" in results}
+def _by_seed(
+    results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int]
+) -> dict[int, list[bool]]:
+    return {
+        seed: [e["success"] for e in results[f"{prefix}/s{seed}"]]
+        for seed in seeds
+        if f"{prefix}/s{seed}" in results
+    }
 
 
-def _flat(results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int], key: str = "success") -> list[Any]:
+def _flat(
+    results: dict[str, list[dict[str, Any]]], prefix: str, seeds: list[int], key: str = "success"
+) -> list[Any]:
     return [e[key] for seed in seeds for e in results.get(f"{prefix}/s{seed}", [])]
 
 
@@ -271,11 +331,26 @@ def summarize_table(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
                 cells[condition][method] = cell
         summary = {"cells": cells, "stressed_gain": {}, "nominal_check": {}}
         for method in [m for m in methods if m != "base"]:
-            per_seed = [
-                np.mean([100 * (np.mean(_flat(results, f"table/{world}/{c}/{method}", [s])) - np.mean(_flat(results, f"table/{world}/{c}/base", [s]))) for c in stressed])
-                for s in config.seeds
-            ] if stressed else []  # fmt: skip
-            pooled_m = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/{method}", config.seeds)]
+            per_seed = (
+                [
+                    np.mean(
+                        [
+                            100
+                            * (
+                                np.mean(_flat(results, f"table/{world}/{c}/{method}", [s]))
+                                - np.mean(_flat(results, f"table/{world}/{c}/base", [s]))
+                            )
+                            for c in stressed
+                        ]
+                    )
+                    for s in config.seeds
+                ]
+                if stressed
+                else []
+            )
+            pooled_m = [
+                x for c in stressed for x in _flat(results, f"table/{world}/{c}/{method}", config.seeds)
+            ]
             pooled_b = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/base", config.seeds)]
             summary["stressed_gain"][method] = {
                 "delta_pp": float(np.mean(per_seed)) if per_seed else float("nan"),
@@ -283,11 +358,16 @@ def summarize_table(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
                 "ci95_pp": paired_gain(pooled_m, pooled_b)["ci95_pp"] if pooled_m else [float("nan")] * 2,
             }
             if NOMINAL_CONDITION in config.conditions:
-                ours = _flat(results, f"table/{world}/{NOMINAL_CONDITION}/{method}", config.seeds, "trajectory_sha256")
-                base = _flat(results, f"table/{world}/{NOMINAL_CONDITION}/base", config.seeds, "trajectory_sha256")
+                ours = _flat(
+                    results, f"table/{world}/{NOMINAL_CONDITION}/{method}", config.seeds, "trajectory_sha256"
+                )
+                base = _flat(
+                    results, f"table/{world}/{NOMINAL_CONDITION}/base", config.seeds, "trajectory_sha256"
+                )
                 summary["nominal_check"][method] = {
-                    "identical": sum(a == b for a, b in zip(ours, base)), "episodes": len(base)
-                }  # fmt: skip
+                    "identical": sum(a == b for a, b in zip(ours, base)),
+                    "episodes": len(base),
+                }
         worlds[world] = summary
     return worlds
 
@@ -299,11 +379,20 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
     methods = config.runnable([m for m in MISMATCH_METHODS if m in config.methods])
     per_curve = {
         method: [
-            100 * float(np.mean([x for c in MISMATCH_CONDITIONS for x in _flat(results, f"mismatch/c{i}/{c}/{method}", config.seeds)]))
+            100
+            * float(
+                np.mean(
+                    [
+                        x
+                        for c in MISMATCH_CONDITIONS
+                        for x in _flat(results, f"mismatch/c{i}/{c}/{method}", config.seeds)
+                    ]
+                )
+            )
             for i in range(config.mismatch_curves)
         ]
         for method in methods
-    }  # fmt: skip
+    }
     gains = {}
     for method in [m for m in methods if m != "base"]:
         gains[f"{method}-base"] = curve_bootstrap(np.subtract(per_curve[method], per_curve["base"]))
@@ -328,13 +417,38 @@ def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
     for world in config.worlds:
         grids[world] = {}
         for scale in config.sweep_step_scale:
-            base = {c: np.mean(_flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, None, None)}", config.seeds)) for c in stressed}
+            base = {
+                c: np.mean(
+                    _flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, None, None)}", config.seeds)
+                )
+                for c in stressed
+            }
             grids[world][f"{scale:g}"] = [
-                [100 * float(np.mean([np.mean(_flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, a, g)}", config.seeds)) - base[c] for c in stressed]))
-                 for g in config.sweep_gamma_max]
+                [
+                    100
+                    * float(
+                        np.mean(
+                            [
+                                np.mean(
+                                    _flat(
+                                        results, f"sweep/{world}/{c}/{_sweep_cell(scale, a, g)}", config.seeds
+                                    )
+                                )
+                                - base[c]
+                                for c in stressed
+                            ]
+                        )
+                    )
+                    for g in config.sweep_gamma_max
+                ]
                 for a in config.sweep_alpha
-            ]  # fmt: skip
-    return {"alpha": config.sweep_alpha, "gamma_max": config.sweep_gamma_max, "conditions": stressed, "gain_pp": grids}
+            ]
+    return {
+        "alpha": config.sweep_alpha,
+        "gamma_max": config.sweep_gamma_max,
+        "conditions": stressed,
+        "gain_pp": grids,
+    }
 
 
 def skipped_methods(config: EvalConfig) -> list[str]:
@@ -346,42 +460,77 @@ def markdown(summary: dict[str, Any]) -> str:
     and the mismatch study."""
     config = summary["config"]
     lines = [
-        f"Lift success (%) on the SO-101 twin, base {summary['base_policy']}; {len(config['seeds'])} evaluation seed(s) "
-        f"{config['seeds']} × {config['episodes']} paired episodes per cell. Δ: mean stressed-condition gain over "
-        "the base [pp] ± std over evaluation seeds, [bootstrap 95 % interval over paired episodes].",
+        (
+            f"Lift success (%) on the SO-101 twin, base {summary['base_policy']}; {len(config['seeds'])} "
+            f"evaluation seed(s) {config['seeds']} × {config['episodes']} paired episodes per cell. Δ: mean "
+            "stressed-condition gain over the base [pp] ± std over evaluation seeds, [bootstrap 95 % interval "
+            "over paired episodes]."
+        ),
     ]
     for world, table in summary["table"].items():
         conditions = list(table["cells"])
-        lines += ["", f"### World {WORLDS[world]}", "", "| Method | " + " | ".join(conditions) + " | Δ (↑) ± σ |",
-                  "|---|" + "---|" * (len(conditions) + 1)]  # fmt: skip
+        lines += [
+            "",
+            f"### World {WORLDS[world]}",
+            "",
+            "| Method | " + " | ".join(conditions) + " | Δ (↑) ± σ |",
+            "|---|" + "---|" * (len(conditions) + 1),
+        ]
         for method in summary["methods"]:
             cells = [f"{table['cells'][c][method]['success_pct']:.0f}" for c in conditions]
             gain = table["stressed_gain"].get(method)
-            delta = "—" if gain is None else (
-                f"{gain['delta_pp']:+.1f} ± {gain['std_over_seeds_pp']:.1f} [{gain['ci95_pp'][0]:+.1f}, {gain['ci95_pp'][1]:+.1f}]"
-            )  # fmt: skip
+            delta = (
+                "—"
+                if gain is None
+                else (
+                    f"{gain['delta_pp']:+.1f} ± {gain['std_over_seeds_pp']:.1f} [{gain['ci95_pp'][0]:+.1f}, {gain['ci95_pp'][1]:+.1f}]"
+                )
+            )
             lines.append(f"| {METHODS[method]} | " + " | ".join(cells) + f" | {delta} |")
         if table["nominal_check"]:
-            checks = ", ".join(f"{METHODS[m]} {v['identical']}/{v['episodes']}" for m, v in table["nominal_check"].items())
-            lines += ["", f"Nominal check (cool trajectories identical to the base's, bit for bit): {checks}."]
+            checks = ", ".join(
+                f"{METHODS[m]} {v['identical']}/{v['episodes']}" for m, v in table["nominal_check"].items()
+            )
+            lines += [
+                "",
+                f"Nominal check (cool trajectories identical to the base's, bit for bit): {checks}.",
+            ]
     mismatch = summary.get("mismatch")
     if mismatch:
         n = len(next(iter(mismatch["per_curve_pct"].values())))
-        lines += ["", f"### Model mismatch (world a, {n} held-out curve triple(s), {', '.join(mismatch['conditions'])})", "",
-                  "| Method | success (%) |", "|---|---|"]  # fmt: skip
+        lines += [
+            "",
+            f"### Model mismatch (world a, {n} held-out curve triple(s), {', '.join(mismatch['conditions'])})",
+            "",
+            "| Method | success (%) |",
+            "|---|---|",
+        ]
         lines += [f"| {METHODS[m]} | {v:.1f} |" for m, v in mismatch["success_pct"].items()]
-        lines += ["", "| Paired gain | mean (pp) | curve-bootstrap 95 % | curves positive |", "|---|---|---|---|"]
+        lines += [
+            "",
+            "| Paired gain | mean (pp) | curve-bootstrap 95 % | curves positive |",
+            "|---|---|---|---|",
+        ]
         for name, gain in mismatch["gains"].items():
             low, high = gain["ci95_pp"]
-            lines.append(f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |")
+            lines.append(
+                f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |"
+            )
     sweep = summary.get("sweep")
     if sweep:
         for world, by_scale in sweep["gain_pp"].items():
             for scale, grid in by_scale.items():
-                lines += ["", f"### Sweep: TeAR's mean stressed gain over the base (pp), world {world}, step scale ×{scale}", "",
-                          "| α \\ γmax | " + " | ".join(f"{g:g}" for g in sweep["gamma_max"]) + " |",
-                          "|---|" + "---|" * len(sweep["gamma_max"])]  # fmt: skip
-                lines += [f"| {a:g} | " + " | ".join(f"{v:+.1f}" for v in row) + " |" for a, row in zip(sweep["alpha"], grid)]
+                lines += [
+                    "",
+                    f"### Sweep: TeAR's mean stressed gain over the base (pp), world {world}, step scale ×{scale}",
+                    "",
+                    "| α \\ γmax | " + " | ".join(f"{g:g}" for g in sweep["gamma_max"]) + " |",
+                    "|---|" + "---|" * len(sweep["gamma_max"]),
+                ]
+                lines += [
+                    f"| {a:g} | " + " | ".join(f"{v:+.1f}" for v in row) + " |"
+                    for a, row in zip(sweep["alpha"], grid)
+                ]
     if summary["skipped"]:
         lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
     return "\n".join(lines)
@@ -437,7 +586,9 @@ def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
                 axes.set_yticks(range(len(sweep["alpha"])), [f"{a:g}" for a in sweep["alpha"]])
                 axes.set_xlabel("γmax")
                 axes.set_ylabel("α")
-                axes.set_title(f"TeAR − base, stressed mean (pp)\nworld {world}, step scale ×{scale}", fontsize=9)
+                axes.set_title(
+                    f"TeAR − base, stressed mean (pp)\nworld {world}, step scale ×{scale}", fontsize=9
+                )
                 figure.colorbar(image, ax=axes)
                 written.append(_save(figure, folder / f"sweep_{world}_x{scale}.png"))
     return written
@@ -459,7 +610,9 @@ def run(config: EvalConfig) -> dict[str, Any]:
     for method in skipped_methods(config):
         logger.warning("skipping %s: no checkpoint given (--%s=<adapter folder>)", METHODS[method], method)
     started = time.monotonic()
-    base = make_base(None if config.policy.path is None else str(config.policy.path), device=config.policy.device)
+    base = make_base(
+        None if config.policy.path is None else str(config.policy.path), device=config.policy.device
+    )
     jobs = plan(config)
     results = run_jobs(config, jobs)
     summary = {

@@ -124,7 +124,8 @@ class LeRobotPolicy:
                 problems.append(f"its {key} is {tuple(feature.shape)}, the SO-101 takes 6 joint positions")
         if problems:
             raise TrialSetupError(
-                f"the policy {self.name} does not match {where}: " + "; ".join(problems)
+                f"the policy {self.name} does not match {where}: "
+                + "; ".join(problems)
                 + f". {where[0].upper() + where[1:]} provides {sorted(provided)}"
             )
 

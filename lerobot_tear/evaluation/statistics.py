@@ -26,7 +26,9 @@ def percentile_interval(samples: np.ndarray, level: float = 0.95) -> tuple[float
     return float(low), float(high)
 
 
-def bootstrap_mean_interval(values: Sequence[float], resamples: int = BOOTSTRAP_RESAMPLES) -> tuple[float, float]:
+def bootstrap_mean_interval(
+    values: Sequence[float], resamples: int = BOOTSTRAP_RESAMPLES
+) -> tuple[float, float]:
     """Percentile-bootstrap 95 % interval of the mean of `values` (resampled with replacement)."""
     data = np.asarray(values, dtype=float)
     if data.size == 0:
@@ -46,7 +48,7 @@ def seed_rates(successes: Mapping[int, Sequence[bool]]) -> dict[str, object]:
         "std_over_seeds_pct": float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0,
         "ci95_pct": list(bootstrap_mean_interval(flat)),
         "episodes": len(flat),
-        "successes": int(round(sum(flat) / 100.0)),
+        "successes": round(sum(flat) / 100.0),
     }
 
 

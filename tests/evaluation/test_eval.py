@@ -16,8 +16,8 @@ from lerobot_tear.degradation.profiles import STRESS_PROFILES
 from lerobot_tear.evaluation import evaluate
 from lerobot_tear.evaluation.conditions import (
     LIFT_PEAK_CURRENT_A,
-    PhysicalSetting,
     STRESSED,
+    PhysicalSetting,
     episode_telemetry,
     physical_setting,
 )
@@ -28,7 +28,6 @@ from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
 from lerobot_tear.viz.entities import command_path
 from lerobot_tear.viz.rrd import read_rrd
-
 
 SERIAL = LocalExecutorConfig(workers=1)
 """Jobs in the test's own process: no worker start-up on a shared machine (the executor has its own tests)."""
@@ -101,9 +100,13 @@ def test_bad_flags_are_refused_with_what_to_fix(tmp_path):
 
 
 def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp_path):
-    config = EvalConfig(worlds=["action"], conditions=["cool"], seeds=[5], episodes=2, mismatch=False, out=tmp_path)
+    config = EvalConfig(
+        worlds=["action"], conditions=["cool"], seeds=[5], episodes=2, mismatch=False, out=tmp_path
+    )
     names = [job.name for job in plan(config)]
-    assert "table/action/cool/tear/s5" in names and not any("dr_tear" in n or "no_telemetry" in n for n in names)
+    assert "table/action/cool/tear/s5" in names and not any(
+        "dr_tear" in n or "no_telemetry" in n for n in names
+    )
     assert evaluate.skipped_methods(config) == ["dr_tear", "no_telemetry"]
     seeds = {job.kwargs["method"]: job.kwargs["seeds"] for job in plan(config)}
     assert all(s == [5000, 5001] for s in seeds.values())  # the same episodes for every method
@@ -113,8 +116,18 @@ def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp
 
 
 def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
-    config = EvalConfig(worlds=["action"], conditions=["cool"], methods=["base"], seeds=[1], episodes=1,
-                        horizon=5, mismatch=False, out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
+    config = EvalConfig(
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base"],
+        seeds=[1],
+        episodes=1,
+        horizon=5,
+        mismatch=False,
+        out=tmp_path,
+        progress=False,
+        executor=SERIAL,
+    )
     first = run(config)
     recording = read_rrd(tmp_path / "rrd" / "action_cool_base.rrd").recordings[0]  # the first cool episode
     frames, _ = recording.scalars(command_path("shoulder_lift", "sent"))
@@ -128,7 +141,9 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
     again = run(config)
     assert again["table"] == first["table"]
     changed = EvalConfig(**{**config.__dict__, "horizon": 6})  # other arguments: the job runs again
-    with pytest.raises(EvalJobsFailed, match=r"table/action/cool/base/s1: AssertionError: a finished job ran again"):
+    with pytest.raises(
+        EvalJobsFailed, match=r"table/action/cool/base/s1: AssertionError: a finished job ran again"
+    ):
         run(changed)
 
 
@@ -140,8 +155,16 @@ def reduced_run(tmp_path_factory) -> tuple[dict, Path]:
     """World (a), the paper's protocol, at reduced size: every condition, base and the shipped TeAR adapter,
     one evaluation seed, one paired episode per condition."""
     out = tmp_path_factory.mktemp("eval")
-    config = EvalConfig(worlds=["action"], methods=["base", "tear"], seeds=[101], episodes=1, mismatch=False,
-                        out=out, progress=False, executor=SERIAL)  # fmt: skip
+    config = EvalConfig(
+        worlds=["action"],
+        methods=["base", "tear"],
+        seeds=[101],
+        episodes=1,
+        mismatch=False,
+        out=out,
+        progress=False,
+        executor=SERIAL,
+    )
     return run(config), out
 
 
@@ -169,7 +192,9 @@ def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run
     table = summary["table"]["action"]
     base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
     tear = np.mean([table["cells"][c]["tear"]["success_pct"] for c in STRESSED])
-    assert table["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(tear - base)  # paired Δ = difference of means
+    assert table["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(
+        tear - base
+    )  # paired Δ = difference of means
     assert tear > base, f"TeAR {tear:.0f} % vs base {base:.0f} % over the stressed conditions"
 
 
@@ -179,10 +204,22 @@ def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run
 def test_a_lerobot_checkpoint_is_the_base_when_given(tmp_path):
     from integration.policies import save_act
 
-    save_act(tmp_path / "act", cameras=(), environment_state=True)  # state and cube pose: what the lift env gives
-    config = EvalConfig(policy=PolicyConfig(path=tmp_path / "act"), worlds=["action"], conditions=["cool"],
-                        methods=["base", "tear"], seeds=[1], episodes=1, horizon=3, mismatch=False,
-                        out=tmp_path / "run", progress=False, executor=SERIAL)  # fmt: skip
+    save_act(
+        tmp_path / "act", cameras=(), environment_state=True
+    )  # state and cube pose: what the lift env gives
+    config = EvalConfig(
+        policy=PolicyConfig(path=tmp_path / "act"),
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base", "tear"],
+        seeds=[1],
+        episodes=1,
+        horizon=3,
+        mismatch=False,
+        out=tmp_path / "run",
+        progress=False,
+        executor=SERIAL,
+    )
     summary = run(config)
     assert summary["base_policy"].startswith("act (")
     assert summary["table"]["action"]["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
@@ -192,8 +229,16 @@ def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
     from integration.policies import save_act
 
     save_act(tmp_path / "act", cameras=("front",))
-    config = EvalConfig(policy=PolicyConfig(path=tmp_path / "act"), worlds=["action"], conditions=["cool"],
-                        methods=["base"], seeds=[1], episodes=1, mismatch=False, out=tmp_path / "run")  # fmt: skip
+    config = EvalConfig(
+        policy=PolicyConfig(path=tmp_path / "act"),
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base"],
+        seeds=[1],
+        episodes=1,
+        mismatch=False,
+        out=tmp_path / "run",
+    )
     with pytest.raises(TrialSetupError, match=r"observation\.images\.front.*the lift env"):
         run(config)
     assert not (tmp_path / "run" / "jobs").exists()
@@ -203,9 +248,21 @@ def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
 
 
 def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
-    config = EvalConfig(worlds=["action"], conditions=["TCV_mod"], methods=["base", "tear"], seeds=[101],
-                        episodes=1, horizon=60, mismatch=False, sweep=True, sweep_alpha=[0.3],
-                        sweep_gamma_max=[0.75, 1.0], out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
+    config = EvalConfig(
+        worlds=["action"],
+        conditions=["TCV_mod"],
+        methods=["base", "tear"],
+        seeds=[101],
+        episodes=1,
+        horizon=60,
+        mismatch=False,
+        sweep=True,
+        sweep_alpha=[0.3],
+        sweep_gamma_max=[0.75, 1.0],
+        out=tmp_path,
+        progress=False,
+        executor=SERIAL,
+    )
     summary = run(config)
     grid = summary["sweep"]["gain_pp"]["action"]["1"]
     assert np.shape(grid) == (1, 2)  # rows α, columns γmax

@@ -44,7 +44,9 @@ CUBE_STATE = {"mean": torch.tensor([0.0, 0.2, 0.02, 1.0, 0.0, 0.0, 0.0]), "std":
 """Statistics of the lift env's cube pose (`observation.environment_state`: centre [m], quaternion)."""
 
 
-def save_act(folder: Path, cameras: tuple[str, ...] = ("front", "wrist"), environment_state: bool = False) -> Path:
+def save_act(
+    folder: Path, cameras: tuple[str, ...] = ("front", "wrist"), environment_state: bool = False
+) -> Path:
     """A small ACT; with `environment_state` it also reads the lift env's cube pose (7,)."""
     inputs, outputs = features(cameras)
     if environment_state:
@@ -72,7 +74,9 @@ def _save(policy, folder: Path, cameras: tuple[str, ...], environment_state: boo
     torch.manual_seed(0)
     for parameter in policy.parameters():  # small random weights: actions stay near the statistics' mean
         nn.init.normal_(parameter, std=0.02)
-    dataset_stats = stats(cameras) | ({"observation.environment_state": CUBE_STATE} if environment_state else {})
+    dataset_stats = stats(cameras) | (
+        {"observation.environment_state": CUBE_STATE} if environment_state else {}
+    )
     preprocessor, postprocessor = make_pre_post_processors(policy.config, dataset_stats=dataset_stats)
     policy.save_pretrained(folder)
     preprocessor.save_pretrained(folder)
