@@ -7,6 +7,12 @@ docs/results.md.
     # The paper's protocol only (world a), with every adapter:
     lerobot-tear eval --worlds='[action]' --tear=checkpoints/tear_lift_demo \\
         --dr_tear=outputs/train/dr/adapter --no_telemetry=outputs/train/notel/adapter --out=outputs/eval/a
+    # The (α, γmax) and step-scale sweep of TeAR's bounds over the stressed conditions (gain over the base):
+    lerobot-tear eval --sweep=true --sweep_alpha='[0.1,0.3,0.5]' --sweep_gamma_max='[0.5,0.75,1.0]' \
+        --sweep_step_scale='[0.5,1.0]' --mismatch=false --out=outputs/eval/sweep
+    # On a Ray cluster (the `ray` extra), or in this process only:
+    lerobot-tear eval --executor.type=ray --executor.address=auto --out=outputs/eval/full
+    lerobot-tear eval --executor.workers=1 --quick=true --out=outputs/eval/quick
     # Go on after Ctrl-C: the same command again (finished jobs in <out>/jobs are kept and skipped).
 
 Writes <out>/results.json, <out>/table.md (Table I's layout), <out>/figures/*.png and, for the first episode of
