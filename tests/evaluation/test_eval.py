@@ -1,0 +1,296 @@
+"""`lerobot-tear eval`: the conditions of both worlds, the statistics against hand-computed numbers, resume,
+bad flags, and the acceptance at reduced size (identical nominal trajectories; TeAR above the frozen base over
+the stressed conditions of the paper's protocol on paired episodes)."""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_tear.degradation.profiles import STRESS_PROFILES
+from lerobot_tear.evaluation import evaluate
+from lerobot_tear.evaluation.conditions import (
+    LIFT_PEAK_CURRENT_A,
+    STRESSED,
+    PhysicalSetting,
+    episode_telemetry,
+    physical_setting,
+)
+from lerobot_tear.evaluation.evaluate import EvalConfig, EvalJobsFailed, plan, run
+from lerobot_tear.evaluation.executor import LocalExecutorConfig
+from lerobot_tear.evaluation.policies import PolicyConfig
+from lerobot_tear.evaluation.safety import TrialSetupError
+from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.viz.entities import command_path
+from lerobot_tear.viz.rrd import read_rrd
+
+SERIAL = LocalExecutorConfig(workers=1)
+"""Jobs in the test's own process: no worker start-up on a shared machine (the executor has its own tests)."""
+
+
+# --- conditions ------------------------------------------------------------------------------------------------
+
+
+def test_world_a_telemetry_is_drawn_from_the_reference_band_and_paired_by_seed():
+    hot = STRESS_PROFILES["hot"]
+    telemetry = episode_telemetry("hot", 7)
+    assert telemetry.shape == (6, 3)
+    assert ((telemetry[:, 0] >= hot.T[0]) & (telemetry[:, 0] <= hot.T[1])).all()
+    np.testing.assert_array_equal(telemetry, episode_telemetry("hot", 7))  # every method sees the same
+    assert not np.array_equal(telemetry, episode_telemetry("hot", 8))
+    np.testing.assert_array_equal(episode_telemetry("TCV_mod", 3), np.tile([55.0, 0.75, 0.72], (6, 1)))
+
+
+def test_world_b_settings_stress_only_the_channels_of_the_condition():
+    assert physical_setting("cool", 1) == PhysicalSetting(None, None, None)
+    hot = physical_setting("hot", 1)
+    assert 56.0 <= hot.initial_temperature_c <= 68.0  # below the 70 °C cut less the 2 K margin
+    assert hot.supply_ratio is None and hot.current_ratio is None
+    brown = physical_setting("brown", 1)
+    assert 0.45 <= brown.supply_ratio <= 0.68 and brown.initial_temperature_c is None
+    t_mod = physical_setting("T_mod", 1)
+    assert (t_mod.initial_temperature_c, t_mod.current_ratio, t_mod.supply_ratio) == (58.0, None, None)
+    tcv = physical_setting("TCV_mod", 1)
+    assert (tcv.initial_temperature_c, tcv.current_ratio, tcv.supply_ratio) == (55.0, 0.75, 0.72)
+    # Protection_Current so that the lift's 0.40 A peak reads C = 0.75: 0.533 A = 82 counts of 6.5 mA.
+    assert tcv.protection_current_count() == round(LIFT_PEAK_CURRENT_A / 0.75 / 0.0065) == 82
+
+
+# --- statistics --------------------------------------------------------------------------------------------------
+
+
+def test_seed_rates_are_the_mean_and_sample_std_of_per_seed_rates():
+    stats = seed_rates({101: [True, True, False, False], 202: [True, True, True, True]})
+    assert stats["success_pct"] == 75.0
+    assert stats["std_over_seeds_pct"] == pytest.approx(math.sqrt(2 * 25.0**2))  # (50, 100): s = 35.4
+    low, high = stats["ci95_pct"]
+    assert 25.0 <= low < 75.0 < high <= 100.0
+    assert (stats["episodes"], stats["successes"]) == (8, 6)
+
+
+def test_paired_gain_pairs_episode_by_episode():
+    gain = paired_gain([True, True, False], [False, True, False])
+    assert gain["delta_pp"] == pytest.approx(100 / 3)
+    with pytest.raises(ValueError, match="one to one"):
+        paired_gain([True], [True, False])
+
+
+def test_curve_bootstrap_resamples_whole_curves():
+    gain = curve_bootstrap([10.0, -5.0, 20.0])
+    assert gain["mean_pp"] == pytest.approx(25 / 3)
+    assert -5.0 <= gain["ci95_pp"][0] < 25 / 3 < gain["ci95_pp"][1] <= 20.0
+    assert (gain["positive_curves"], gain["curves"]) == (2, 3)
+
+
+# --- config, plan, resume ----------------------------------------------------------------------------------------
+
+
+def test_bad_flags_are_refused_with_what_to_fix(tmp_path):
+    with pytest.raises(ValueError, match="conditions=.*'warm'"):
+        EvalConfig(conditions=["warm"], out=tmp_path)
+    with pytest.raises(ValueError, match="base included"):
+        EvalConfig(methods=["tear"], out=tmp_path)
+    with pytest.raises(ValueError, match="--dr_tear=.*no such adapter folder"):
+        EvalConfig(dr_tear=tmp_path / "missing", out=tmp_path)
+
+
+def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp_path):
+    config = EvalConfig(
+        worlds=["action"], conditions=["cool"], seeds=[5], episodes=2, mismatch=False, out=tmp_path
+    )
+    names = [job.name for job in plan(config)]
+    assert "table/action/cool/tear/s5" in names and not any(
+        "dr_tear" in n or "no_telemetry" in n for n in names
+    )
+    assert evaluate.skipped_methods(config) == ["dr_tear", "no_telemetry"]
+    seeds = {job.kwargs["method"]: job.kwargs["seeds"] for job in plan(config)}
+    assert all(s == [5000, 5001] for s in seeds.values())  # the same episodes for every method
+    mismatch = EvalConfig(worlds=["action"], conditions=["cool"], seeds=[5], mismatch=True, out=tmp_path)
+    for job in plan(mismatch):
+        pickle.dumps(job)  # what a worker process or a Ray task receives
+
+
+def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
+    config = EvalConfig(
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base"],
+        seeds=[1],
+        episodes=1,
+        horizon=5,
+        mismatch=False,
+        out=tmp_path,
+        progress=False,
+        executor=SERIAL,
+    )
+    first = run(config)
+    recording = read_rrd(tmp_path / "rrd" / "action_cool_base.rrd").recordings[0]  # the first cool episode
+    frames, _ = recording.scalars(command_path("shoulder_lift", "sent"))
+    np.testing.assert_array_equal(frames, np.arange(5))  # every one of its 5 ticks
+    assert first["episodes"] == 1 and (tmp_path / "jobs" / "table__action__cool__base__s1.json").exists()
+
+    def must_not_run(**kwargs):
+        raise AssertionError("a finished job ran again")
+
+    monkeypatch.setattr(evaluate, "run_block", must_not_run)
+    again = run(config)
+    assert again["table"] == first["table"]
+    changed = EvalConfig(**{**config.__dict__, "horizon": 6})  # other arguments: the job runs again
+    with pytest.raises(
+        EvalJobsFailed, match=r"table/action/cool/base/s1: AssertionError: a finished job ran again"
+    ):
+        run(changed)
+
+
+# --- acceptance ----------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def reduced_run(tmp_path_factory) -> tuple[dict, Path]:
+    """World (a), the paper's protocol, at reduced size: every condition, base and the shipped TeAR adapter,
+    one evaluation seed, one paired episode per condition."""
+    out = tmp_path_factory.mktemp("eval")
+    config = EvalConfig(
+        worlds=["action"],
+        methods=["base", "tear"],
+        seeds=[101],
+        episodes=1,
+        mismatch=False,
+        out=out,
+        progress=False,
+        executor=SERIAL,
+    )
+    return run(config), out
+
+
+def test_acceptance_tear_reproduces_the_base_trajectory_bit_for_bit_under_nominal_telemetry(reduced_run):
+    summary, out = reduced_run
+    table = summary["table"]["action"]
+    assert table["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
+    cool = table["cells"]["cool"]
+    assert cool["tear"]["mean_gate"] == 0.0 and cool["tear"]["delta_pp"] == 0.0
+    written = json.loads((out / "results.json").read_text())
+    assert written["table"]["action"]["nominal_check"] == table["nominal_check"]
+    assert "| TeAR |" in (out / "table.md").read_text()
+    assert (out / "figures" / "success_action.png").stat().st_size > 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured: the shipped demo adapter (30 cool demos, nominal-curve targets) loses to the scripted "
+    "expert base over the stressed conditions at seed 101 (TeAR 57 % vs base 86 %; it fails hot and T_mod, where "
+    "the closed-loop expert recovers on its own); see docs/results.md. Flips when a stronger adapter or a "
+    "learned base is evaluated",
+)
+def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run):
+    summary, _ = reduced_run
+    table = summary["table"]["action"]
+    base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
+    tear = np.mean([table["cells"][c]["tear"]["success_pct"] for c in STRESSED])
+    assert table["stressed_gain"]["tear"]["delta_pp"] == pytest.approx(
+        tear - base
+    )  # paired Δ = difference of means
+    assert tear > base, f"TeAR {tear:.0f} % vs base {base:.0f} % over the stressed conditions"
+
+
+# --- a LeRobot checkpoint as the base ------------------------------------------------------------------------------
+
+
+def test_a_lerobot_checkpoint_is_the_base_when_given(tmp_path):
+    from integration.policies import save_act
+
+    save_act(
+        tmp_path / "act", cameras=(), environment_state=True
+    )  # state and cube pose: what the lift env gives
+    config = EvalConfig(
+        policy=PolicyConfig(path=tmp_path / "act"),
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base", "tear"],
+        seeds=[1],
+        episodes=1,
+        horizon=3,
+        mismatch=False,
+        out=tmp_path / "run",
+        progress=False,
+        executor=SERIAL,
+    )
+    summary = run(config)
+    assert summary["base_policy"].startswith("act (")
+    assert summary["table"]["action"]["nominal_check"]["tear"] == {"identical": 1, "episodes": 1}
+
+
+def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
+    from integration.policies import save_act
+
+    save_act(tmp_path / "act", cameras=("front",))
+    config = EvalConfig(
+        policy=PolicyConfig(path=tmp_path / "act"),
+        worlds=["action"],
+        conditions=["cool"],
+        methods=["base"],
+        seeds=[1],
+        episodes=1,
+        mismatch=False,
+        out=tmp_path / "run",
+    )
+    with pytest.raises(TrialSetupError, match=r"observation\.images\.front.*the lift env"):
+        run(config)
+    assert not (tmp_path / "run" / "jobs").exists()
+
+
+# --- the (α, γmax) and step-scale sweep ------------------------------------------------------------------------------
+
+
+def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
+    config = EvalConfig(
+        worlds=["action"],
+        conditions=["TCV_mod"],
+        methods=["base", "tear"],
+        seeds=[101],
+        episodes=1,
+        horizon=60,
+        mismatch=False,
+        sweep=True,
+        sweep_alpha=[0.3],
+        sweep_gamma_max=[0.75, 1.0],
+        out=tmp_path,
+        progress=False,
+        executor=SERIAL,
+    )
+    summary = run(config)
+    grid = summary["sweep"]["gain_pp"]["action"]["1"]
+    assert np.shape(grid) == (1, 2)  # rows α, columns γmax
+    table_gain = summary["table"]["action"]["stressed_gain"]["tear"]["delta_pp"]
+    assert grid[0][0] == pytest.approx(table_gain)  # (0.30, 0.75) is the demo adapter's own deployment bound
+    assert (tmp_path / "figures" / "sweep_action_x1.png").exists()
+    assert "### Sweep" in (tmp_path / "table.md").read_text()
+
+
+def test_load_adapter_with_other_bounds_keeps_the_weights():
+    from lerobot_tear.evaluation.methods import load_adapter
+    from lerobot_tear.paths import CHECKPOINTS
+
+    own = load_adapter(CHECKPOINTS / "tear_lift_demo")
+    swept = load_adapter(CHECKPOINTS / "tear_lift_demo", alpha=0.1, gamma_max=1.0)
+    assert (swept.config.alpha, swept.config.gamma_max_deploy) == (0.1, 1.0)
+    for (name, a), (_, b) in zip(own.state_dict().items(), swept.state_dict().items()):
+        assert a.equal(b), name
+
+
+def test_sweep_bounds_outside_tears_reach_are_refused(tmp_path):
+    with pytest.raises(ValueError, match=r"sweep_gamma_max=\[1.5\] must be distinct numbers in \(0, 1\]"):
+        EvalConfig(sweep=True, sweep_gamma_max=[1.5], out=tmp_path)
+
+
+def test_the_command_refuses_a_bad_flag_with_exit_code_2_and_makes_nothing(tmp_path, capsys):
+    from lerobot_tear.cli.main import main
+
+    assert main(["eval", "--episodes=0", f"--out={tmp_path / 'run'}"]) == 2
+    assert "episodes=0 must be a positive whole number" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
