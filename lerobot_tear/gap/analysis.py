@@ -35,6 +35,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy import special
 from tqdm import tqdm
 
 from lerobot_tear.gap import align, diagnose
@@ -55,6 +56,14 @@ NOISE_FLOOR_LIMIT = 0.25
 """A channel whose self-replay NRMSE exceeds this (and `FLOOR_SHARE_OF_GAP` of the data's) is not reproducible
 by the replay itself."""
 FLOOR_SHARE_OF_GAP = 0.5
+ALIAS_SHARE = 0.8
+"""A near-alias that passes validation with at least this share of the accepted effect's log-likelihood gain is
+reported as not separable from it on this data."""
+READ_AS_REGISTER = ("current", "voltage")
+"""Teacher-forced channels a fit compares as their register would read them (`expected_reading`): an effect on
+them spans a count or a few (a supply sag of 0.05 V on 0.1 V counts). Temperature is fitted continuous: its
+1 °C count with 0.15 °C of noise would make the cost a staircase, and thermal effects are only tested on
+readings that span at least 2 °C."""
 UNCLAIMED_WORSENING = 0.25
 """An effect is refused if it makes any channel's validation NRMSE this share worse."""
 MIN_THERMAL_SPAN_OF_TAU = 0.5
@@ -500,7 +509,12 @@ class Analysis:
             passing = [(s, v) for s, v in results if v.passed]
             if not passing:
                 break
-            screen, validation = max(passing, key=lambda sv: sv[1].gain)
+            # ranked by the one yardstick they share: the validation log-likelihood of all channels. Their claimed-
+            # channel gains average different channel sets, so an effect that also improves the channels it claims
+            # besides its main one scores lower than an offset confined to that channel (a hidden supply sag cut
+            # the voltage error 42 % and the current's and load's too, a voltage offset only the voltage's 38 %,
+            # yet the offset's 38 % beat the sag's mean 30 %)
+            screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
             candidate = screen.candidate
             aliases = self._aliases(candidate, round_screens, results, sigma, round_, validations)
             self.model = validation.model
@@ -530,13 +544,20 @@ class Analysis:
             if len(rows) > self.settings.max_tf_rows:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
+            noise = sensor_noise_counts(model)
+
             def residual_of(prediction: dict[str, np.ndarray]) -> np.ndarray:
                 parts = []
                 for channel in channels:
                     c = SCORED_CHANNELS.index(channel)
                     measured = data.channel(channel)[rows]
                     ok = data.scored[channel][rows].T  # [joints, rows]: each joint's series contiguous
-                    r = ((prediction[channel][:, rows] - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
+                    # compared as the register would read it: a sag of a fraction of Present_Voltage's 0.1 V count
+                    # fitted against the continuous prediction comes out 8 % high (see `expected_reading`)
+                    predicted = prediction[channel][:, rows]
+                    if channel in READ_AS_REGISTER:
+                        predicted = expected_reading(predicted, LSB[channel], noise[channel])
+                    r = ((predicted - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
                     parts.append(r[:, ok])
                 return np.concatenate(parts, axis=1) if parts else np.zeros((next(iter(prediction.values())).shape[0], 0))
 
@@ -704,17 +725,21 @@ class Analysis:
                 validation = self._validate(screen, sigma)
                 validations.append((round_, screen.candidate, validation))
             alias_gain = validation.gain if validation is not None else min(screen.train_gain, 0.0)
-            separable = not (validation is not None and validation.passed and alias_gain >= 0.8 * chosen_validation.gain)
+            alias_ll = validation.log_likelihood_gain if validation is not None else 0.0
+            chosen_ll = chosen_validation.log_likelihood_gain
+            # compared by the selection's yardstick, the validation log-likelihood of all channels
+            separable = not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
             regime = profile.separating_regime or profile_of(alias).separating_regime
+            scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
             out.append({
                 "alias": alias, "separable": bool(separable), "validation_gain": _round(chosen_validation.gain),
                 "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(screen.train_gain),
+                "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
                 "regime": regime,
-                "verdict": (f"{chosen.effect} explains the validation data where {alias} does not "
-                            f"({chosen_validation.gain:.0%} against {alias_gain:.0%}); separated by {regime}")
-                if separable else (f"{chosen.effect} and {alias} explain the validation data about as well "
-                                   f"({chosen_validation.gain:.0%} against {alias_gain:.0%}): not separable on this data; "
-                                   f"record {regime} to tell them apart"),
+                "verdict": (f"{chosen.effect} explains the validation data where {alias} does not ({scores}); "
+                            f"separated by {regime}")
+                if separable else (f"{chosen.effect} and {alias} explain the validation data about as well ({scores}): "
+                                   f"not separable on this data; record {regime} to tell them apart"),
             })  # fmt: skip
         return out
 
@@ -812,6 +837,33 @@ class Analysis:
 def analyse(data: GapData, model: ServoModel, settings: GapSettings = GapSettings(), **kwargs) -> GapResult:
     """Run the model-gap workflow on `data` from `model` (see the module docstring)."""
     return Analysis(data, model, settings, **kwargs).run()
+
+
+def sensor_noise_counts(model: ServoModel) -> dict[str, float]:
+    """The model's sensor noise [register counts] of the channels in `READ_AS_REGISTER`."""
+    sensors = model.sensors
+    return {"current": float(sensors.current_noise_counts), "voltage": float(sensors.voltage_noise_counts)}
+
+
+def expected_reading(value: np.ndarray, lsb: float, noise_counts: float) -> np.ndarray:
+    """The mean register reading of a continuous `value`: E[round(value/lsb + ε)]·lsb with ε ~ N(0, noise_counts²).
+
+    A register rounds to its count, so a quantity that stays within a count or two of one operating point is
+    read with an error fixed by where that point falls between counts, not with zero-mean noise. Fitting the
+    continuous value to such readings is biased: a hidden 0.15 Ω supply sag of 0.04–0.1 V on 5 V (Present_Voltage
+    counts 0.1 V) fitted at 0.160 Ω on the first 35 s of a session, and readings synthesised by rounding the true
+    sag of the same currents give the same 0.16 (our check), unrounded ones 0.150. The expected reading is
+    smooth in `value` (the noise dithers the steps), so the fits stay smooth."""
+    counts = np.asarray(value, dtype=float) / lsb
+    if noise_counts <= 0:
+        return np.rint(counts) * lsb
+    centre = np.rint(np.nan_to_num(counts))
+    reach = int(np.ceil(4.0 * noise_counts)) + 1
+    mean = np.zeros_like(counts)
+    for k in range(-reach, reach + 1):
+        level = centre + k
+        mean += level * (special.ndtr((level + 0.5 - counts) / noise_counts) - special.ndtr((level - 0.5 - counts) / noise_counts))
+    return np.where(np.isfinite(counts), mean, np.nan) * lsb
 
 
 def replace_data(replayer: Replayer, data: GapData, seed: int | None = None) -> Replayer:

@@ -199,8 +199,9 @@ class EffectProfile:
 
 
 PROFILES: dict[str, EffectProfile] = {
-    "supply_sag": EffectProfile(total_current, "total current of the arm [A]", aliases=("copper_tempco",),
-                                separating_regime="voltage readings against the arm's total current (common to every joint)",
+    "supply_sag": EffectProfile(total_current, "total current of the arm [A]", aliases=("copper_tempco", "sensor_bias"),
+                                separating_regime="voltage readings against the arm's total current (common to every "
+                                                  "joint; a reading offset is the same at any current)",
                                 requires=("voltage", "current")),
     "copper_tempco": EffectProfile(current_times_warming, "current × (T − 25 °C) [A·K]", aliases=("kt_derating", "supply_sag"),
                                    separating_regime="current per duty at low speed, hot against cool (teacher-forced electrical)",

@@ -2,14 +2,14 @@
 `lerobot-tear sim-record` with the nominal twin (supply sag on, 0.15 Ω: the registry's default, an
 independent number the analysis never sees), its metadata stripped so only measured channels remain, then
 analysed against the twin with `--effects=-supply_sag`. The workflow must check itself first (noise-level
-self-replay), name supply_sag first, fit the source resistance near 0.15 Ω, and cut the held-out test gap
-of the voltage it claims without worsening the position. Sized for CI (one ~75 s identification episode) it
-runs one selection round: on so short a session a second round accepts a spurious thermal refit
-(docs/gap.md, "Limits"), so "and only it" is checked on the longer runs reported there, not here.
+self-replay), name supply_sag and only it in two selection rounds, fit the source resistance near 0.15 Ω,
+tell it from a constant voltage-reading offset (its near-alias on a session whose total current mostly stays
+within one 0.1 V count of sag), and cut the held-out test gap of the voltage it claims without worsening the
+position.
 
 The fitted resistance is checked against the truth within 5 %, not against its own 95 % interval: on this
-data the teacher-forced interval (±0.7 %) is narrower than the fit's bias (0.149 against 0.150 Ω on a 150 s
-run), which the report states."""
+data the teacher-forced interval (±1.3 %) is narrower than what the readings' 0.1 V steps leave of the fit's
+bias (0.148 against 0.150 Ω), which the report states."""
 
 import json
 from pathlib import Path
@@ -26,6 +26,8 @@ from cli.test_cli import restore_logging  # noqa: F401  (main() configures loggi
 
 TRUE_R_OHM = 0.15
 """supply_sag's nominal source resistance (`lerobot-tear effects`), which the recording used."""
+ON_WITH_NOTHING_TO_FIT = ("current_limit", "overload_protection", "back_emf", "dead_zone", "friction_heat")
+"""Effects the nominal model has on without a free parameter: already in it as they can be, so no candidate."""
 
 
 @pytest.fixture(scope="module")
@@ -41,31 +43,26 @@ def stripped_session(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="open (issue 'model-gap workflow'): on the second-generation servo model this 75 s session ranks "
-    "sensor_bias(voltage) above supply_sag on validation (37.9 % against 30.5 %; supply_sag leads on training, "
-    "68.2 % against 64.7 %), so the bias is named; passed on the first-generation model (0.154 ohm)",
-)
 def test_a_hidden_supply_sag_is_named_fitted_and_shrinks_the_test_gap(stripped_session, tmp_path, capsys):
     assert read_telemetry_log(stripped_session).metadata.supply_voltage_v is None  # nothing to read the truth from
     out = tmp_path / "gap"
     argv = ["gap", str(stripped_session), "--effects=-supply_sag", "--supply_v=5", "--ambient_c=25",
-            "--max_terms=1", "--bootstrap=200", "--progress=false", f"--out={out}"]  # fmt: skip
+            "--max_terms=2", "--bootstrap=200", "--progress=false", f"--out={out}"]  # fmt: skip
     code = main(argv)
     assert code == 0, capsys.readouterr().err[-2000:]  # the error line, should the run refuse its input
     result = json.loads((out / "gap.json").read_text())
     assert result["noise_check"]["passed"], result["noise_check"]["message"]
     assert [e["name"] for e in result["effects"]] == ["supply_sag"]
     r_ohm = result["effects"][0]["params"]["supply_sag.r_ohm"]["value"]
-    assert r_ohm == pytest.approx(TRUE_R_OHM, rel=0.05)  # 0.154 on this run; its interval (0.151 … 0.157) misses 0.15
+    assert r_ohm == pytest.approx(TRUE_R_OHM, rel=0.05)  # 0.148 on this run; its interval (0.146 … 0.150) misses 0.15
+    bias = next(a for a in result["effects"][0]["aliases"] if a["alias"] == "sensor_bias")
+    assert bias["separable"]  # a constant voltage offset explains the voltage, not the current and load the sag moves
     voltage = result["gap"]
     assert voltage["after"]["voltage"]["nrmse"] < 0.85 * voltage["before"]["voltage"]["nrmse"]  # 0.73 on this run
     assert voltage["after"]["pos"]["nrmse"] < voltage["before"]["pos"]["nrmse"]
     assert voltage["ratio"]["voltage"]["interval_95"][1] < 1.0
     names = {c["name"] for c in result["candidates"]} | {n["name"] for n in result["not_testable"]}
-    assert set(EffectSet.names()) - {"supply_sag"} <= names | {  # effects on in the start with nothing to fit
-        "current_limit", "overload_protection", "back_emf", "dead_zone"}
+    assert set(EffectSet.names()) - {"supply_sag"} <= names | set(ON_WITH_NOTHING_TO_FIT)
     # the calibrated model the run wrote is a --model file with the effect on at the fitted value
     check = tmp_path / "check.parquet"
     assert main(["sim-record", "--duration=1", f"--model={out / 'calibrated_model.json'}", f"--out={check}"]) == 0
