@@ -15,7 +15,8 @@ the twin predicts, name the physical effect the model is missing, fit it and sho
 
 DATA are positional: one or more telemetry logs (.parquet/.csv), a LeRobot dataset folder (with --telemetry),
 or an external CSV (with --mapping). The flags come after DATA or before it, LeRobot style (--key=value).
-Writes DIR/report.md (with DIR/residuals.png), DIR/gap.json (or --json FILE) and DIR/calibrated_model.json,
+Writes DIR/report.md (with DIR/residuals.png), DIR/gap.json (or --json FILE), DIR/comparison.rrd (measured
+against the model before and after, on the test data: `rerun DIR/comparison.rrd`) and DIR/calibrated_model.json,
 which --model of sim-record, emulate, train and gap loads. docs/gap.md explains the method and the report.
 """
 

@@ -43,7 +43,7 @@ from lerobot_tear.gap.candidates import Candidate, candidates as all_candidates,
 from lerobot_tear.gap.data import CHANNELS, LSB, GapData
 from lerobot_tear.gap.fit import Fit, effective_samples, fit
 from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone
-from lerobot_tear.gap.score import SCORED_CHANNELS, Scores, score
+from lerobot_tear.gap.score import PROTECTION_BITS, SCORED_CHANNELS, Scores, score
 from lerobot_tear.gap.split import Block, Split, split_data
 from lerobot_tear.servo.calibrated import servo_model_to_dict
 from lerobot_tear.servo.model import ServoModel
@@ -64,6 +64,10 @@ READ_AS_REGISTER = ("current", "voltage")
 them spans a count or a few (a supply sag of 0.05 V on 0.1 V counts). Temperature is fitted continuous: its
 1 °C count with 0.15 °C of noise would make the cost a staircase, and thermal effects are only tested on
 readings that span at least 2 °C."""
+MIN_CHANGE_COUNTS = 0.5
+"""An accepted effect changes the validation prediction of one of its channels by at least this RMS, in register
+counts: a smaller change cannot be told from the readings' rounding (on a 75 s session a temperature offset of
+0.034 °C, a thirtieth of Present_Temperature's 1 °C count, passed the 5 % margin)."""
 UNCLAIMED_WORSENING = 0.25
 """An effect is refused if it makes any channel's validation NRMSE this share worse."""
 MIN_THERMAL_SPAN_OF_TAU = 0.5
@@ -641,19 +645,34 @@ class Analysis:
         x = np.abs(np.nan_to_num(regressor(self.data)))
         joints = [j for j, joint in enumerate(self.data.joints) if any(self.data.is_usable(joint, c) for c in candidate.channels)]
         energy = x[:, joints].sum(axis=1) if joints else np.zeros(len(x))
+        # a window restarts from the measured state, which does not hold the firmware's protection timers: where a
+        # protection acts, the replay cannot time it, and its load and current residual (a wrist in overload:
+        # 0.35 duty, 0.67 A RMS whatever the candidate) drowns what the candidate changes (a hidden 60 ms delay
+        # cut the other joints' position error 1.2 → 0.07° and was not seen). Effects that claim the status
+        # channel (the protections themselves) look there; the others avoid it where the block allows.
+        protected = np.zeros(len(energy))
+        if "status" not in candidate.channels and any(self.data.is_usable(j, "status") for j in self.data.joints):
+            status = np.nan_to_num(self.data.channel("status")).astype(np.int64)
+            protected = ((status & PROTECTION_BITS) != 0).any(axis=1).astype(float)
         best = []
         for block in train:
             n = len(block)
             if n <= length:
-                best.append((float(energy[block.start : block.stop].sum()), block))
+                clear = not protected[block.start : block.stop].any()
+                best.append((clear, float(energy[block.start : block.stop].sum()), block))
                 continue
             cumulative = np.r_[0.0, np.cumsum(energy[block.start : block.stop])]
+            hit = np.r_[0.0, np.cumsum(protected[block.start : block.stop])]
             # the window starts a little before its strongest stretch, so the restart settles first
             sums = cumulative[length:] - cumulative[:-length]
+            clear = (hit[length:] - hit[:-length]) == 0
+            if clear.any():
+                sums = np.where(clear, sums, -np.inf)
             first = int(np.argmax(sums))
-            best.append((float(sums[first]), replace(block, start=block.start + first, stop=block.start + first + length)))
-        best.sort(key=lambda eb: -eb[0])
-        return sorted((b for _, b in best[:count]), key=lambda b: b.start)
+            window = replace(block, start=block.start + first, stop=block.start + first + length)
+            best.append((bool(clear.any()), float(sums[first]), window))
+        best.sort(key=lambda entry: (not entry[0], -entry[1]))  # clear of protection first, then the strongest
+        return sorted((b for _, _, b in best[:count]), key=lambda b: b.start)
 
     def _validate(self, screen: Screen, sigma: np.ndarray) -> Validation:
         candidate = screen.candidate
@@ -692,7 +711,9 @@ class Analysis:
         # real load sweep a controller gain at its bound cut the load error and multiplied the position's by 40
         worse += [c for c in nrmse_after if c not in gains and c != "status" and nrmse_before.get(c)
                   and nrmse_after[c] > (1 + UNCLAIMED_WORSENING) * nrmse_before[c]]  # fmt: skip
-        passed = gain >= self.settings.margin and ll_gain > 0 and not worse
+        change = self._change_in_counts(self.model, model, channels)
+        resolved = bool(change) and max(change.values()) >= MIN_CHANGE_COUNTS
+        passed = gain >= self.settings.margin and ll_gain > 0 and not worse and resolved
         if passed:
             reason = f"validation error of {', '.join(channels)} down {gain:.1%}, log-likelihood up {ll_gain:.3g} nats/sample"
         elif not np.isfinite(gain):
@@ -701,10 +722,23 @@ class Analysis:
             reason = f"validation error of its channels down only {gain:.1%} (needs {self.settings.margin:.0%})"
         elif ll_gain <= 0:
             reason = f"validation log-likelihood of all channels does not rise ({ll_gain:.3g} nats/sample)"
-        else:
+        elif worse:
             reason = f"makes {', '.join(worse)} worse on validation data"
+        else:
+            reason = (f"changes the prediction of {', '.join(channels)} by under {MIN_CHANGE_COUNTS:g} register count "
+                      f"(RMS {max(change.values(), default=0.0):.2g}): below what the readings resolve")
         return Validation(fitted, model, np.asarray(values), np.asarray(intervals), float(gain), float(ll_gain), gains,
                           nrmse_before, nrmse_after, bool(passed), reason)  # fmt: skip
+
+    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str]) -> dict[str, float]:
+        """RMS change of the validation predictions from `before` to `after` per channel, in register counts."""
+        _, old = self._residuals(before, self.val_blocks)
+        _, new = self._residuals(after, self.val_blocks)
+        out = {}
+        for channel in (c for c in channels if c in CHANNELS):
+            difference = (new[channel] - old[channel])[np.isfinite(new[channel]) & np.isfinite(old[channel])]
+            out[channel] = float(np.sqrt(np.mean(difference**2)) / LSB[channel]) if difference.size else 0.0
+        return out
 
     def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma, round_, validations) -> list[dict]:
         """For each near-alias of the accepted effect: did the validation data tell them apart?"""

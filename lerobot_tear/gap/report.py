@@ -10,6 +10,8 @@ and a rename, so an interrupted run never leaves a half-written file in place of
 - `residuals.png`: test-data NRMSE before/after per channel (95 % block-bootstrap intervals), the test blocks'
   residuals before and after in the channels that changed most, and each accepted effect's residual against
   its discriminating regressor;
+- `comparison.rrd`: the Rerun recording of measured against the starting and the final model on the test blocks,
+  a view per joint and channel (`lerobot_tear.gap.recording`; open it with `rerun comparison.rrd`);
 - `calibrated_model.json`: the final servo model, a calibrated-model file that `--model` loads (sim-record,
   the twin, the emulator, train, and `gap` itself for a further round).
 """
@@ -28,7 +30,8 @@ from lerobot_tear.gap.data import CHANNELS, GapData
 from lerobot_tear.servo.calibrated import servo_model_to_dict
 
 UNITS = {"pos": "deg", "vel": "deg/s", "load": "duty", "current": "A", "voltage": "V", "temperature": "°C"}
-FILES = {"json": "gap.json", "report": "report.md", "figure": "residuals.png", "model": "calibrated_model.json"}
+FILES = {"json": "gap.json", "report": "report.md", "figure": "residuals.png", "model": "calibrated_model.json",
+         "rerun": "comparison.rrd"}
 
 
 def output_paths(out_dir: Path, json_path: Path | None = None) -> dict[str, Path]:
@@ -50,6 +53,11 @@ def write_outputs(result: GapResult, paths: dict[str, Path]) -> dict[str, Path]:
     figure_tmp = paths["figure"].with_name(paths["figure"].name + ".tmp.png")
     plot_residuals(result, figure_tmp)
     os.replace(figure_tmp, paths["figure"])
+    from lerobot_tear.gap.recording import write_recording  # it imports this module's helpers
+
+    recording_tmp = paths["rerun"].with_name(paths["rerun"].name + ".tmp.rrd")
+    write_recording(result, recording_tmp)
+    os.replace(recording_tmp, paths["rerun"])
     _atomic_write(paths["report"], markdown(contract, paths))
     return paths
 
@@ -71,21 +79,30 @@ def _jsonable(value):
 # --- the figure ---------------------------------------------------------------------------------------------------
 
 
-def test_residuals(result: GapResult) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """The test rows (scored) and the before / after residuals (model − measured) per channel, [rows, joints]."""
+def test_channels(result: GapResult) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]]:
+    """The test rows (scored) and per channel (measured, starting model, final model), each [rows, joints];
+    NaN where the channel is not scored. The starting model is compared with the data as first read (before
+    any alignment), the final one with the aligned data, as the test gap scores them."""
     p = result.test_predictions
     before_data: GapData = p["before_data"]
     rows = p["before_run"].rows[p["before_run"].scored]
-    before, after = {}, {}
+    out = {}
     for channel in CHANNELS:
-        for out, data, run, tf in ((before, before_data, p["before_run"], p["before_tf"]),
-                                   (after, result.data, p["after_run"], p["after_tf"])):  # fmt: skip
-            if channel in run.channels:
-                predicted = run.channels[channel][0][run.scored]
-            else:
-                predicted = tf[channel][0][rows]
-            measured = data.channel(channel)[rows]
-            out[channel] = np.where(data.scored[channel][rows], predicted - measured, np.nan)
+        series = []
+        for data, run, tf in ((before_data, p["before_run"], p["before_tf"]), (result.data, p["after_run"], p["after_tf"])):
+            predicted = run.channels[channel][0][run.scored] if channel in run.channels else tf[channel][0][rows]
+            scored = data.scored[channel][rows]
+            series.append((np.where(scored, data.channel(channel)[rows], np.nan), np.where(scored, predicted, np.nan)))
+        (measured, before), (measured_after, after) = series
+        out[channel] = (measured, before, after + (measured - measured_after))  # after on the data as first read
+    return rows, out
+
+
+def test_residuals(result: GapResult) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The test rows (scored) and the before / after residuals (model − measured) per channel, [rows, joints]."""
+    rows, channels = test_channels(result)
+    before = {c: b - m for c, (m, b, a) in channels.items()}
+    after = {c: a - m for c, (m, b, a) in channels.items()}
     return rows, before, after
 
 

@@ -180,7 +180,7 @@ def blueprint(
         ),
         name="Telemetry",
     )
-    commands = _per_joint_views(COMMAND, "pos", joints, lambda joint: f"{joint} [{position_unit(joint)}]")
+    commands = per_joint_views(COMMAND, "pos", joints, lambda joint: f"{joint} [{position_unit(joint)}]")
     tabs: list[rrb.Container] = [telemetry, rrb.Grid(*commands, name="Commands")]
     if rectifier:
         tabs.append(
@@ -193,7 +193,7 @@ def blueprint(
             )
         )
     temperature = f"temperature [{UNITS['temperature']}]"
-    health = _per_joint_views(HEALTH, "temperature", joints, lambda joint: f"{joint} {temperature}")
+    health = per_joint_views(HEALTH, "temperature", joints, lambda joint: f"{joint} {temperature}")
     tabs.append(rrb.Grid(*health, name="Actuator health"))
     if extras:
         tabs.append(
@@ -212,7 +212,7 @@ def blueprint(
     )
 
 
-def _per_joint_views(
+def per_joint_views(
     root: str, channel: str, joints: Sequence[str], name: Callable[[str], str]
 ) -> list[rrb.TimeSeriesView]:
     """One view per joint of everything under `<root>/<joint>`, with that joint's telemetry `channel`."""
