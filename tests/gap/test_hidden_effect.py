@@ -14,12 +14,15 @@ bias (0.148 against 0.150 Ω), which the report states."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lerobot_tear.cli.import_log import write_log
 from lerobot_tear.cli.main import main
 from lerobot_tear.gap.data import strip_metadata
 from lerobot_tear.servo.effects import EffectSet
+from lerobot_tear.so101 import JOINTS
+from lerobot_tear.viz.rrd import read_rrd
 from lerobot_tear.telemetry.log import read_telemetry_log
 
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
@@ -70,3 +73,12 @@ def test_a_hidden_supply_sag_is_named_fitted_and_shrinks_the_test_gap(stripped_s
     assert model["effects"]["supply_sag"]["enabled"] is True
     assert (out / "report.md").read_text().count("supply_sag") >= 2
     assert (out / "residuals.png").stat().st_size > 10_000
+    # the Rerun comparison: measured where a session recording has it, both models beside it; the final
+    # model's voltage is nearer the readings than the starting model's on every joint
+    (recording,) = read_rrd(out / "comparison.rrd").recordings
+    for joint in JOINTS:
+        _, measured = recording.scalars(f"/telemetry/voltage/{joint}", "timestamp")
+        _, before = recording.scalars(f"/gap/voltage/{joint}/before", "timestamp")
+        _, after = recording.scalars(f"/gap/voltage/{joint}/after", "timestamp")
+        assert len(measured) == len(before) == len(after) > 100
+        assert np.sqrt(np.mean((after - measured) ** 2)) < np.sqrt(np.mean((before - measured) ** 2))
