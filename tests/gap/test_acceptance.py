@@ -1,0 +1,219 @@
+"""The model-gap workflow's acceptance set on simulated data, where the truth is known.
+
+Every session is the one 75 s identification run of `test_hidden_effect.py` (`sim-record --scenario.type=identify
+--scenario.multisine_s=10 --duration=75 --seed=3`), recorded with an effect switched on or changed through
+`--effects`, or perturbed after recording (a delay, an encoder offset, a position ripple no effect of the library
+can make), with its metadata stripped so that only the measured channels remain. Each is analysed against the
+nominal twin with two selection rounds. The truths are the values the sessions were recorded with, never read
+by the analysis.
+
+- null control: nothing hidden ⇒ nothing named;
+- each effect hidden in turn (those this session can excite): named, and only it; its parameter near the
+  truth; the test gap of its channels shrinks; its near-alias reported as separated;
+- two effects hidden at once: both named;
+- perturbations of the data itself: a pure delay and an encoder offset are found by the alignment, not named
+  as physics;
+- out of the library: reported unexplained, nothing named.
+
+Effects the session cannot excite are listed in `NOT_TESTED_HERE` with the reason and the session that would; they
+are skipped, not passed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_tear.cli.import_log import write_log
+from lerobot_tear.cli.main import main
+from lerobot_tear.gap.data import strip_metadata
+from lerobot_tear.telemetry.log import TelemetryLog, read_telemetry_log
+
+from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
+
+pytestmark = pytest.mark.slow
+
+SESSION = ("sim-record", "--scenario.type=identify", "--scenario.multisine_s=10", "--duration=75", "--seed=3")
+ANALYSIS = ("--supply_v=5", "--ambient_c=25", "--max_terms=2", "--bootstrap=100", "--progress=false")
+PERIOD_S = 1 / 30
+"""sim-record's default 30 Hz."""
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory) -> Callable[[str], TelemetryLog]:
+    """The stripped session recorded with `--effects=spec` (each recorded once per module)."""
+    folder = tmp_path_factory.mktemp("acceptance")
+    recorded: dict[str, TelemetryLog] = {}
+
+    def record(spec: str) -> TelemetryLog:
+        if spec not in recorded:
+            path = folder / f"session{len(recorded)}.parquet"
+            assert main([*SESSION, *([f"--effects={spec}"] if spec else []), f"--out={path}"]) == 0
+            recorded[spec] = strip_metadata(read_telemetry_log(path))
+        return recorded[spec]
+
+    return record
+
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory) -> Callable[..., dict]:
+    """The gap.json of `lerobot-tear gap` on a log, from the nominal twin or `--effects=start`."""
+    folder = tmp_path_factory.mktemp("analyses")
+    count = iter(range(1000))
+
+    def run(log: TelemetryLog, start: str = "") -> dict:
+        k = next(count)
+        path = folder / f"data{k}.parquet"
+        write_log(log, path)
+        out = folder / f"gap{k}"
+        argv = ["gap", str(path), *ANALYSIS, f"--out={out}"] + ([f"--effects={start}"] if start else [])
+        assert main(argv) == 0
+        result = json.loads((out / "gap.json").read_text())
+        assert result["noise_check"]["passed"], result["noise_check"]["message"]
+        return result
+
+    return run
+
+
+def named(result: dict) -> list[str]:
+    return [e["name"] for e in result["effects"]]
+
+
+def value(result: dict, parameter: str) -> float:
+    effect = next(e for e in result["effects"] if parameter in e["params"])
+    return effect["params"][parameter]["value"]
+
+
+def shrank(result: dict, channel: str) -> bool:
+    gap = result["gap"]
+    return gap["after"][channel]["nrmse"] < 0.8 * gap["before"][channel]["nrmse"]
+
+
+def with_frame(log: TelemetryLog, change: Callable) -> TelemetryLog:
+    frame = log.frame.copy()
+    frame = change(frame)
+    return replace(log, frame=frame.reset_index(drop=True))
+
+
+# --- null control -----------------------------------------------------------------------------------------------
+
+
+def test_nothing_hidden_names_nothing(session, analysed):
+    result = analysed(session(""))
+    assert named(result) == []
+    assert not result["delay"]["significant"] or abs(result["delay"]["delay_s"]) < 0.5 * PERIOD_S
+    assert result["alignment"]["applied_deg"] == {}
+
+
+# --- each effect hidden in turn ---------------------------------------------------------------------------------
+
+HIDDEN = [
+    pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
+    pytest.param("+controller_gain,controller_gain:p_scale=0.5", "controller_gain", "controller_gain.p_scale", 0.5, "pos",
+                 id="controller_gain"),  # fmt: skip
+]
+"""(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
+
+NOT_TESTED_HERE = {
+    "copper_tempco": "75 s warms the servos by 1–2 °C (one or two 1 °C counts): R(T) changes by under 1 %; "
+                     "a loaded hold of 20 min or more (--scenario.type=hold --scenario.payload_kg=0.8) would",
+    "kt_derating": "as copper_tempco: the torque constant changes by 0.1 % per kelvin, and the session warms "
+                   "the servos by 1–2 °C; a 20 min loaded hold would",
+    "thermal_rc": "the case's time constant is about 15 min; a session of at least half of it, heating and "
+                  "cooling (a loaded hold, then rest), would",
+    "thermal_coupling": "the winding's 15 s time constant shows only in temperature steps of 1 °C, which 75 s "
+                        "barely makes; a loaded hold of several minutes would",
+    "ambient_drift": "a drift of 1 K/h moves the temperature by 0.02 °C in 75 s; a session of an hour would",
+    "thermal_friction": "the grease's temperature dependence needs a temperature span of 10 °C or more; a long "
+                        "motion session from cold would",
+    "payload": "sim-record hangs a payload only through the hold scenario; not yet run on the identify session",
+    "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
+    "viscous_friction": "not yet run to completion on this session",
+    "backlash": "not yet run to completion on this session (the identify motion reverses load often)",
+    "sensor_bias": "the voltage offset is supply_sag's alias (test_hidden_effect); a current offset not yet run",
+}
+"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason."""
+
+
+@pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel"), HIDDEN)
+def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_test_gap(
+    session, analysed, spec, effect, parameter, truth, channel
+):
+    result = analysed(session(spec))
+    assert named(result) == [effect]
+    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, controller gain 0.52
+    assert shrank(result, channel)
+    assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
+
+
+@pytest.mark.parametrize("effect", sorted(NOT_TESTED_HERE))
+def test_an_effect_this_session_does_not_test(effect):
+    pytest.skip(f"{effect}: {NOT_TESTED_HERE[effect]}")
+
+
+# --- two effects at once ----------------------------------------------------------------------------------------
+
+
+def test_two_hidden_effects_are_both_named(session, analysed):
+    """The controller-gain session analysed without supply sag: the position loop and the supply both differ."""
+    result = analysed(session("+controller_gain,controller_gain:p_scale=0.5"), "-supply_sag")
+    assert sorted(named(result)) == ["controller_gain", "supply_sag"]
+    assert value(result, "controller_gain.p_scale") == pytest.approx(0.5, rel=0.1)
+    assert value(result, "supply_sag.r_ohm") == pytest.approx(0.15, rel=0.1)
+    assert shrank(result, "pos") and shrank(result, "voltage")
+
+
+# --- perturbations of the data itself ---------------------------------------------------------------------------
+
+DELAY_ROWS = 3
+"""A pure delay of 3 rows (0.1 s): every measured channel lags the goal."""
+
+
+def test_a_pure_delay_in_the_data_is_found_by_the_alignment(session, analysed):
+    def delay(frame):
+        goals = [c for c in frame.columns if c.endswith("goal_pos")]
+        frame[goals] = frame[goals].shift(-DELAY_ROWS)  # the goal of row i is what the arm answers at i + 3
+        return frame.iloc[:-DELAY_ROWS]
+
+    result = analysed(with_frame(session(""), delay))
+    found = result["delay"]
+    assert found["significant"]
+    assert found["delay_s"] == pytest.approx(DELAY_ROWS * PERIOD_S, abs=0.5 * PERIOD_S)
+    assert set(named(result)) <= {"latency"}  # a delay is the latency effect, if anything
+
+
+ENCODER_OFFSET_DEG = 2.0
+
+
+def test_an_encoder_offset_in_the_data_is_removed_by_the_alignment_not_named(session, analysed):
+    def offset(frame):
+        frame["elbow_flex.pos"] = frame["elbow_flex.pos"] + ENCODER_OFFSET_DEG
+        return frame
+
+    result = analysed(with_frame(session(""), offset))
+    assert result["alignment"]["applied_deg"]["elbow_flex"] == pytest.approx(ENCODER_OFFSET_DEG, abs=0.2)
+    assert set(result["alignment"]["applied_deg"]) == {"elbow_flex"}
+    assert named(result) == []
+
+
+# --- out of the library -----------------------------------------------------------------------------------------
+
+
+def test_a_perturbation_outside_the_library_is_reported_unexplained_and_not_named(session, analysed):
+    """A load ripple periodic in position (12° period, 0.05 duty, like gear cogging) added to shoulder_lift's
+    readings: no effect of the library makes a torque that depends on the angle itself."""
+
+    def ripple(frame):
+        angle = frame["shoulder_lift.pos"].to_numpy()
+        frame["shoulder_lift.load"] = np.round(frame["shoulder_lift.load"] + 0.05 * np.sin(2 * np.pi * angle / 12.0), 3)
+        return frame
+
+    result = analysed(with_frame(session(""), ripple))
+    assert named(result) == []
+    assert result["unexplained"]["value"]
+    assert any(r["joint"] == "shoulder_lift" and r["channel"] == "load" for r in result["unexplained"]["residuals"])
