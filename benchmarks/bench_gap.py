@@ -70,7 +70,7 @@ def main_(argv: list[str] | None = None) -> None:
     session = recorded(args.out, args.minutes)
     baseline = timed(first_seconds(session, args.baseline_s, args.out), args.out / "baseline", args.workers)
     full = timed(session, args.out / "full", args.workers)
-    print(f"| data | rows | candidates | named | wall [s] | replay [sim s] | wall / baseline |")
+    print("| data | rows | candidates | named | wall [s] | replay [sim s] | wall / baseline |")
     print("|---|---|---|---|---|---|---|")
     for name, entry in ((f"first {args.baseline_s:g} s (baseline)", baseline), (f"{args.minutes:g} min", full)):
         print(f"| {name} | {entry['rows']} | {entry['candidates']} | {', '.join(entry['named']) or '—'} | "

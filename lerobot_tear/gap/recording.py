@@ -27,8 +27,13 @@ import rerun.blueprint as rrb
 from lerobot_tear.gap.analysis import GapResult
 from lerobot_tear.gap.report import UNITS, test_channels
 from lerobot_tear.viz.entities import (
-    APPLICATION_ID, CHANNEL_TITLES, ROLE_COLORS, TIMESTAMP, per_joint_views, telemetry_path,
-)  # fmt: skip
+    APPLICATION_ID,
+    CHANNEL_TITLES,
+    ROLE_COLORS,
+    TIMESTAMP,
+    per_joint_views,
+    telemetry_path,
+)
 
 GAP: Final = "/gap"
 MODELS: Final = ("before", "after")
