@@ -35,6 +35,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy import special
 from tqdm import tqdm
 
 from lerobot_tear.gap import align, diagnose
@@ -42,7 +43,7 @@ from lerobot_tear.gap.candidates import Candidate, candidates as all_candidates,
 from lerobot_tear.gap.data import CHANNELS, LSB, GapData
 from lerobot_tear.gap.fit import Fit, effective_samples, fit
 from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone
-from lerobot_tear.gap.score import SCORED_CHANNELS, Scores, score
+from lerobot_tear.gap.score import PROTECTION_BITS, SCORED_CHANNELS, Scores, score
 from lerobot_tear.gap.split import Block, Split, split_data
 from lerobot_tear.servo.calibrated import servo_model_to_dict
 from lerobot_tear.servo.model import ServoModel
@@ -55,6 +56,18 @@ NOISE_FLOOR_LIMIT = 0.25
 """A channel whose self-replay NRMSE exceeds this (and `FLOOR_SHARE_OF_GAP` of the data's) is not reproducible
 by the replay itself."""
 FLOOR_SHARE_OF_GAP = 0.5
+ALIAS_SHARE = 0.8
+"""A near-alias that passes validation with at least this share of the accepted effect's log-likelihood gain is
+reported as not separable from it on this data."""
+READ_AS_REGISTER = ("current", "voltage")
+"""Teacher-forced channels a fit compares as their register would read them (`expected_reading`): an effect on
+them spans a count or a few (a supply sag of 0.05 V on 0.1 V counts). Temperature is fitted continuous: its
+1 °C count with 0.15 °C of noise would make the cost a staircase, and thermal effects are only tested on
+readings that span at least 2 °C."""
+MIN_CHANGE_COUNTS = 0.5
+"""An accepted effect changes the validation prediction of one of its channels by at least this RMS, in register
+counts: a smaller change cannot be told from the readings' rounding (on a 75 s session a temperature offset of
+0.034 °C, a thirtieth of Present_Temperature's 1 °C count, passed the 5 % margin)."""
 UNCLAIMED_WORSENING = 0.25
 """An effect is refused if it makes any channel's validation NRMSE this share worse."""
 MIN_THERMAL_SPAN_OF_TAU = 0.5
@@ -500,7 +513,12 @@ class Analysis:
             passing = [(s, v) for s, v in results if v.passed]
             if not passing:
                 break
-            screen, validation = max(passing, key=lambda sv: sv[1].gain)
+            # ranked by the one yardstick they share: the validation log-likelihood of all channels. Their claimed-
+            # channel gains average different channel sets, so an effect that also improves the channels it claims
+            # besides its main one scores lower than an offset confined to that channel (a hidden supply sag cut
+            # the voltage error 42 % and the current's and load's too, a voltage offset only the voltage's 38 %,
+            # yet the offset's 38 % beat the sag's mean 30 %)
+            screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
             candidate = screen.candidate
             aliases = self._aliases(candidate, round_screens, results, sigma, round_, validations)
             self.model = validation.model
@@ -530,13 +548,20 @@ class Analysis:
             if len(rows) > self.settings.max_tf_rows:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
+            noise = sensor_noise_counts(model)
+
             def residual_of(prediction: dict[str, np.ndarray]) -> np.ndarray:
                 parts = []
                 for channel in channels:
                     c = SCORED_CHANNELS.index(channel)
                     measured = data.channel(channel)[rows]
                     ok = data.scored[channel][rows].T  # [joints, rows]: each joint's series contiguous
-                    r = ((prediction[channel][:, rows] - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
+                    # compared as the register would read it: a sag of a fraction of Present_Voltage's 0.1 V count
+                    # fitted against the continuous prediction comes out 8 % high (see `expected_reading`)
+                    predicted = prediction[channel][:, rows]
+                    if channel in READ_AS_REGISTER:
+                        predicted = expected_reading(predicted, LSB[channel], noise[channel])
+                    r = ((predicted - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
                     parts.append(r[:, ok])
                 return np.concatenate(parts, axis=1) if parts else np.zeros((next(iter(prediction.values())).shape[0], 0))
 
@@ -620,19 +645,34 @@ class Analysis:
         x = np.abs(np.nan_to_num(regressor(self.data)))
         joints = [j for j, joint in enumerate(self.data.joints) if any(self.data.is_usable(joint, c) for c in candidate.channels)]
         energy = x[:, joints].sum(axis=1) if joints else np.zeros(len(x))
+        # a window restarts from the measured state, which does not hold the firmware's protection timers: where a
+        # protection acts, the replay cannot time it, and its load and current residual (a wrist in overload:
+        # 0.35 duty, 0.67 A RMS whatever the candidate) drowns what the candidate changes (a hidden 60 ms delay
+        # cut the other joints' position error 1.2 → 0.07° and was not seen). Effects that claim the status
+        # channel (the protections themselves) look there; the others avoid it where the block allows.
+        protected = np.zeros(len(energy))
+        if "status" not in candidate.channels and any(self.data.is_usable(j, "status") for j in self.data.joints):
+            status = np.nan_to_num(self.data.channel("status")).astype(np.int64)
+            protected = ((status & PROTECTION_BITS) != 0).any(axis=1).astype(float)
         best = []
         for block in train:
             n = len(block)
             if n <= length:
-                best.append((float(energy[block.start : block.stop].sum()), block))
+                clear = not protected[block.start : block.stop].any()
+                best.append((clear, float(energy[block.start : block.stop].sum()), block))
                 continue
             cumulative = np.r_[0.0, np.cumsum(energy[block.start : block.stop])]
+            hit = np.r_[0.0, np.cumsum(protected[block.start : block.stop])]
             # the window starts a little before its strongest stretch, so the restart settles first
             sums = cumulative[length:] - cumulative[:-length]
+            clear = (hit[length:] - hit[:-length]) == 0
+            if clear.any():
+                sums = np.where(clear, sums, -np.inf)
             first = int(np.argmax(sums))
-            best.append((float(sums[first]), replace(block, start=block.start + first, stop=block.start + first + length)))
-        best.sort(key=lambda eb: -eb[0])
-        return sorted((b for _, b in best[:count]), key=lambda b: b.start)
+            window = replace(block, start=block.start + first, stop=block.start + first + length)
+            best.append((bool(clear.any()), float(sums[first]), window))
+        best.sort(key=lambda entry: (not entry[0], -entry[1]))  # clear of protection first, then the strongest
+        return sorted((b for _, _, b in best[:count]), key=lambda b: b.start)
 
     def _validate(self, screen: Screen, sigma: np.ndarray) -> Validation:
         candidate = screen.candidate
@@ -671,7 +711,9 @@ class Analysis:
         # real load sweep a controller gain at its bound cut the load error and multiplied the position's by 40
         worse += [c for c in nrmse_after if c not in gains and c != "status" and nrmse_before.get(c)
                   and nrmse_after[c] > (1 + UNCLAIMED_WORSENING) * nrmse_before[c]]  # fmt: skip
-        passed = gain >= self.settings.margin and ll_gain > 0 and not worse
+        change = self._change_in_counts(self.model, model, channels)
+        resolved = bool(change) and max(change.values()) >= MIN_CHANGE_COUNTS
+        passed = gain >= self.settings.margin and ll_gain > 0 and not worse and resolved
         if passed:
             reason = f"validation error of {', '.join(channels)} down {gain:.1%}, log-likelihood up {ll_gain:.3g} nats/sample"
         elif not np.isfinite(gain):
@@ -680,10 +722,23 @@ class Analysis:
             reason = f"validation error of its channels down only {gain:.1%} (needs {self.settings.margin:.0%})"
         elif ll_gain <= 0:
             reason = f"validation log-likelihood of all channels does not rise ({ll_gain:.3g} nats/sample)"
-        else:
+        elif worse:
             reason = f"makes {', '.join(worse)} worse on validation data"
+        else:
+            reason = (f"changes the prediction of {', '.join(channels)} by under {MIN_CHANGE_COUNTS:g} register count "
+                      f"(RMS {max(change.values(), default=0.0):.2g}): below what the readings resolve")
         return Validation(fitted, model, np.asarray(values), np.asarray(intervals), float(gain), float(ll_gain), gains,
                           nrmse_before, nrmse_after, bool(passed), reason)  # fmt: skip
+
+    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str]) -> dict[str, float]:
+        """RMS change of the validation predictions from `before` to `after` per channel, in register counts."""
+        _, old = self._residuals(before, self.val_blocks)
+        _, new = self._residuals(after, self.val_blocks)
+        out = {}
+        for channel in (c for c in channels if c in CHANNELS):
+            difference = (new[channel] - old[channel])[np.isfinite(new[channel]) & np.isfinite(old[channel])]
+            out[channel] = float(np.sqrt(np.mean(difference**2)) / LSB[channel]) if difference.size else 0.0
+        return out
 
     def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma, round_, validations) -> list[dict]:
         """For each near-alias of the accepted effect: did the validation data tell them apart?"""
@@ -704,17 +759,21 @@ class Analysis:
                 validation = self._validate(screen, sigma)
                 validations.append((round_, screen.candidate, validation))
             alias_gain = validation.gain if validation is not None else min(screen.train_gain, 0.0)
-            separable = not (validation is not None and validation.passed and alias_gain >= 0.8 * chosen_validation.gain)
+            alias_ll = validation.log_likelihood_gain if validation is not None else 0.0
+            chosen_ll = chosen_validation.log_likelihood_gain
+            # compared by the selection's yardstick, the validation log-likelihood of all channels
+            separable = not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
             regime = profile.separating_regime or profile_of(alias).separating_regime
+            scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
             out.append({
                 "alias": alias, "separable": bool(separable), "validation_gain": _round(chosen_validation.gain),
                 "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(screen.train_gain),
+                "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
                 "regime": regime,
-                "verdict": (f"{chosen.effect} explains the validation data where {alias} does not "
-                            f"({chosen_validation.gain:.0%} against {alias_gain:.0%}); separated by {regime}")
-                if separable else (f"{chosen.effect} and {alias} explain the validation data about as well "
-                                   f"({chosen_validation.gain:.0%} against {alias_gain:.0%}): not separable on this data; "
-                                   f"record {regime} to tell them apart"),
+                "verdict": (f"{chosen.effect} explains the validation data where {alias} does not ({scores}); "
+                            f"separated by {regime}")
+                if separable else (f"{chosen.effect} and {alias} explain the validation data about as well ({scores}): "
+                                   f"not separable on this data; record {regime} to tell them apart"),
             })  # fmt: skip
         return out
 
@@ -812,6 +871,33 @@ class Analysis:
 def analyse(data: GapData, model: ServoModel, settings: GapSettings = GapSettings(), **kwargs) -> GapResult:
     """Run the model-gap workflow on `data` from `model` (see the module docstring)."""
     return Analysis(data, model, settings, **kwargs).run()
+
+
+def sensor_noise_counts(model: ServoModel) -> dict[str, float]:
+    """The model's sensor noise [register counts] of the channels in `READ_AS_REGISTER`."""
+    sensors = model.sensors
+    return {"current": float(sensors.current_noise_counts), "voltage": float(sensors.voltage_noise_counts)}
+
+
+def expected_reading(value: np.ndarray, lsb: float, noise_counts: float) -> np.ndarray:
+    """The mean register reading of a continuous `value`: E[round(value/lsb + ε)]·lsb with ε ~ N(0, noise_counts²).
+
+    A register rounds to its count, so a quantity that stays within a count or two of one operating point is
+    read with an error fixed by where that point falls between counts, not with zero-mean noise. Fitting the
+    continuous value to such readings is biased: a hidden 0.15 Ω supply sag of 0.04–0.1 V on 5 V (Present_Voltage
+    counts 0.1 V) fitted at 0.160 Ω on the first 35 s of a session, and readings synthesised by rounding the true
+    sag of the same currents give the same 0.16 (our check), unrounded ones 0.150. The expected reading is
+    smooth in `value` (the noise dithers the steps), so the fits stay smooth."""
+    counts = np.asarray(value, dtype=float) / lsb
+    if noise_counts <= 0:
+        return np.rint(counts) * lsb
+    centre = np.rint(np.nan_to_num(counts))
+    reach = int(np.ceil(4.0 * noise_counts)) + 1
+    mean = np.zeros_like(counts)
+    for k in range(-reach, reach + 1):
+        level = centre + k
+        mean += level * (special.ndtr((level + 0.5 - counts) / noise_counts) - special.ndtr((level - 0.5 - counts) / noise_counts))
+    return np.where(np.isfinite(counts), mean, np.nan) * lsb
 
 
 def replace_data(replayer: Replayer, data: GapData, seed: int | None = None) -> Replayer:
