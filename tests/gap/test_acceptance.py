@@ -215,4 +215,5 @@ def test_a_perturbation_outside_the_library_is_reported_unexplained_and_not_name
     result = analysed(with_frame(session(""), ripple))
     assert named(result) == []
     assert result["unexplained"]["value"]
-    assert any(r["joint"] == "shoulder_lift" and r["channel"] == "load" for r in result["unexplained"]["residuals"])
+    ripple = next(r for r in result["unexplained"]["residuals"] if (r["joint"], r["channel"]) == ("shoulder_lift", "load"))
+    assert any("periodic in position" in statement for statement in ripple["structure"])  # ≈ 11.7° on this run
