@@ -72,6 +72,13 @@ def _default_choice_types(argv: list[str], choices: dict[str, dataclasses.Field]
         defaults += [
             f"--{name}.{setting.name}={getattr(default, setting.name)}"
             for setting in dataclasses.fields(default)
-            if setting.init and getattr(default, setting.name) != setting.default
+            if setting.init and getattr(default, setting.name) != _field_default(setting)
         ]
     return [*defaults, *argv]
+
+
+def _field_default(setting: dataclasses.Field) -> object:
+    """A field's default value, also when it is given by a factory."""
+    if setting.default_factory is not dataclasses.MISSING:
+        return setting.default_factory()
+    return setting.default

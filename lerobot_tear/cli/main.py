@@ -1,6 +1,7 @@
 """`lerobot-tear`: one entry point, one sub-command per job.
 
     lerobot-tear demo                                   the main job on the simulated arm
+    lerobot-tear demos --root=data/so101_lift --episodes=50   expert lift demonstrations, a LeRobot dataset
     lerobot-tear sim-record --duration=60 --out=log.parquet
     lerobot-tear emulate --link=/tmp/so101              a Feetech bus with the twin behind it
     lerobot-tear effects [--json]                       the servo model's switchable effects
@@ -25,6 +26,7 @@ from collections.abc import Sequence
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("lerobot_tear.cli.demo", "the main job: a short heated trial of base vs TeAR on the twin, in Rerun"),
+    "demos": ("lerobot_tear.cli.demos", "record scripted-expert lift demonstrations on the twin (LeRobot dataset)"),
     "sim-record": ("lerobot_tear.cli.sim_record", "drive the twin through a scenario and write a telemetry log"),
     "emulate": ("lerobot_tear.cli.emulate", "serve the twin as a Feetech bus on a pseudo-terminal"),
     "effects": ("lerobot_tear.cli.effects", "list the servo model's effects and their parameters"),
@@ -92,6 +94,7 @@ USER_ERRORS: dict[str, tuple[str, ...]] = {
     "lerobot_tear.viz.replay": ("ReplayInputError",),
     "lerobot_tear.viz.rrd": ("RrdReadError",),
     "lerobot_tear.evaluation.safety": ("TrialSetupError",),
+    "lerobot_tear.envs.demos": ("DemosError",),
     "lerobot_tear.health.offline": ("CannotForecast",),
 }
 """Errors that mean bad input (flags, files, the arm's wiring), printed as one line with exit code 2. Any
