@@ -3,9 +3,9 @@
     python scripts/train_demo_adapter.py                       # 30 demos, 3000 steps, d_model 32
     python scripts/train_demo_adapter.py --episodes=10 --steps=500 --out=outputs/tear_lift_small
 
-1. Records `episodes` scripted-expert lift episodes on the cool 5 V twin (seeds 1000, 1001, ...; the demo's
-   trials use seeds from 0, so the adapter never saw their cube placements) into a telemetry log, whose
-   `pos` and `goal_pos` columns are the demonstrations.
+1. Records `episodes` scripted-expert lift episodes on the cool 5 V twin with `lerobot-tear demos` (seeds
+   1000, 1001, ...; the demo's trials use seeds from 0, so the adapter never saw their cube placements): a
+   LeRobot dataset whose `observation.state` and `action` are the demonstrations.
 2. Trains with the project's training (`lerobot-tear train`), the paper's recipe (nominal-curve targets,
    severity tiers), a small adapter so the checkpoint stays a few hundred KB.
 3. Copies the trained adapter folder to `--out`.
@@ -17,38 +17,11 @@ import argparse
 import shutil
 from pathlib import Path
 
-from lerobot_tear.envs.expert import LiftExpert
-from lerobot_tear.envs.lift import So101LiftEnv
-from lerobot_tear.envs.task import HORIZON_TICKS
+from lerobot_tear.envs.demos import DemosConfig, ensure_demos
 from lerobot_tear.paths import CHECKPOINTS
-from lerobot_tear.sim.twin import TwinConfig
-from lerobot_tear.telemetry.log import LogMetadata, TelemetryLogWriter
 from lerobot_tear.training.config import AdapterOptions, TrainConfig
+from lerobot_tear.training.data import DatasetSource
 from lerobot_tear.training.trainer import ADAPTER_DIR, train
-
-
-def record_demos(path: Path, episodes: int, first_seed: int) -> None:
-    env = So101LiftEnv(TwinConfig(), render_mode=None)
-    expert = LiftExpert()
-    metadata = LogMetadata(
-        ambient_temperature_c=25.0, servo_variant=env.twin_config.variant, rectifier="none"
-    )
-    writer = TelemetryLogWriter(path, metadata, overwrite=True)
-    try:
-        for episode in range(episodes):
-            observation, _ = env.reset(seed=first_seed + episode)
-            expert.reset()
-            for frame in range(HORIZON_TICKS):
-                record = env.record
-                goal = expert.act(observation)
-                observation, _, success, _, _ = env.step(goal)
-                writer.append(record, env.sent_goal, base_goal=goal, episode_index=episode, frame_index=frame)
-                if success:
-                    break
-            writer.flush()
-    finally:
-        writer.close()
-        env.close()
 
 
 def main() -> None:
@@ -63,11 +36,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=CHECKPOINTS / "tear_lift_demo")
     args = parser.parse_args()
     args.work_dir.mkdir(parents=True, exist_ok=True)
-    log = args.work_dir / "lift_expert_demos.parquet"
-    record_demos(log, args.episodes, args.first_seed)
+    demos = args.work_dir / "demos"
+    ensure_demos(demos, args.episodes, args.first_seed)
     adapter = AdapterOptions(d_model=args.d_model, n_layers=2, n_heads=4, ffn_dim=2 * args.d_model)
     config = TrainConfig(
-        log=log,
+        dataset=DatasetSource(DemosConfig.repo_id, demos),
         steps=args.steps,
         adapter=adapter,
         output_dir=args.work_dir / "run",

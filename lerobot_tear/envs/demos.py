@@ -227,6 +227,13 @@ def record_demos(config: DemosConfig) -> DemosResult:
     return DemosResult(config.root, saved, dataset.meta.total_episodes, skipped, frames)
 
 
+def ensure_demos(root: Path, episodes: int, first_seed: int = DEFAULT_FIRST_SEED) -> None:
+    """Record `episodes` demonstrations on the cool twin at `root` unless it already holds a dataset (for the
+    scripts that train on them, which re-use a recording)."""
+    if not (Path(root) / "meta" / "info.json").is_file():
+        record_demos(DemosConfig(root=Path(root), episodes=episodes, first_seed=first_seed))
+
+
 def _run_episode(
     env: So101LiftEnv,
     expert: LiftExpert,

@@ -1,0 +1,83 @@
+"""Train the four small adapters the evaluation compares, on the lift demonstrations the ACT base learns from.
+
+    python scripts/train_lift_adapters.py                         # all four, 3000 steps each, into checkpoints/
+    python scripts/train_lift_adapters.py --only=tear_lift_physical --steps=500 --out_root=outputs/adapters
+
+| checkpoint | targets (`lerobot-tear train --targets.type=`) |
+|---|---|
+| `tear_lift_nominal` | `nominal`: the paper's recipe, the nominal capacity curves inverted |
+| `tear_lift_physical` | `physical`: the capacity the servo model computes for the 5 V SO-101 (sts3215_c001) |
+| `dr_tear_lift` | `randomized`: DR-TeAR, a random capacity-curve triple per sample (64 triples, seed 0) |
+| `tear_lift_no_telemetry` | `nominal`, `--adapter.telemetry_inputs=false`: the no-telemetry baseline |
+
+Each is `lerobot-tear train` (`lerobot_tear.training.train`) with d_model 32, 2 layers, 4 heads, ffn 64 (like
+the demo adapter, checkpoints/tear_lift_demo), the recipe's other defaults (batch 256, lr 5e-4 cosine, seed
+42). The demonstrations are those of `python scripts/train_lift_base.py` (`lerobot-tear demos`, 100 cool
+episodes, seeds 100000-), recorded first if `--dataset_root` holds none.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from lerobot_tear.envs.demos import DemosConfig, ensure_demos
+from lerobot_tear.paths import CHECKPOINTS
+from lerobot_tear.training.config import AdapterOptions, TrainConfig
+from lerobot_tear.training.data import DatasetSource
+from lerobot_tear.training.targets import NominalTargets, PhysicalTargets, RandomizedTargets, TargetsConfig
+from lerobot_tear.training.trainer import ADAPTER_DIR, train
+
+REPO_ID = DemosConfig.repo_id
+ADAPTERS: dict[str, tuple[TargetsConfig, bool]] = {
+    "tear_lift_nominal": (NominalTargets(), True),
+    "tear_lift_physical": (PhysicalTargets(), True),
+    "dr_tear_lift": (RandomizedTargets(), True),
+    "tear_lift_no_telemetry": (NominalTargets(), False),
+}
+"""checkpoint name → (targets, telemetry_inputs)."""
+
+
+def train_adapter(name: str, root: Path, steps: int, work_dir: Path, out: Path) -> dict:
+    """Train checkpoint `name` of ADAPTERS on the dataset at `root`; returns its training report."""
+    targets, telemetry_inputs = ADAPTERS[name]
+    config = TrainConfig(
+        dataset=DatasetSource(REPO_ID, root),
+        targets=targets,
+        adapter=AdapterOptions(d_model=32, n_layers=2, n_heads=4, ffn_dim=64, telemetry_inputs=telemetry_inputs),
+        steps=steps,
+        output_dir=work_dir / name,
+        save_freq=steps,
+        val_freq=max(1, steps // 5),
+    )
+    train(config)
+    if out.exists():
+        shutil.rmtree(out)
+    shutil.copytree(config.output_dir / ADAPTER_DIR, out)
+    return json.loads((config.output_dir / "training_report.json").read_text())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
+    parser.add_argument("--episodes", type=int, default=100, help="demonstrations to record if none are there")
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--only", choices=sorted(ADAPTERS), action="append", help="train only these")
+    parser.add_argument("--work_dir", type=Path, default=Path("outputs/train/lift_adapters"))
+    parser.add_argument("--out_root", type=Path, default=CHECKPOINTS)
+    args = parser.parse_args()
+    ensure_demos(args.dataset_root, args.episodes)
+    for name in args.only or ADAPTERS:
+        report = train_adapter(name, args.dataset_root, args.steps, args.work_dir, args.out_root / name)
+        tiers = ", ".join(f"{tier} {error:.4f}" for tier, error in report["val_target_error_by_tier"].items())
+        print(
+            f"{name}: {report['steps']} steps in {report['time_s']:.0f} s, {report['parameter_count']:,} "
+            f"parameters, train loss {report['final_train_loss']:.4f}, val {report['final_val_loss']:.4f}; "
+            f"val |output - target| by tier: {tiers}; {args.out_root / name}"
+        )
+
+
+if __name__ == "__main__":
+    main()
