@@ -16,9 +16,11 @@
            --output_dir=outputs/train/act_lift_base
 
    ACT with the joint positions and the cube pose as inputs, no cameras: a deterministic expert needs no
-   CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at 30 Hz); a 64-wide trunk, which
-   trains at a few steps per second on 2 CPU cores. ACT's optimiser keeps its learning rate constant (no
-   scheduler), so the checkpoint at step N of a longer run is the run with `--steps=N`.
+   CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at 30 Hz); a 64-wide trunk
+   (172 K parameters). 1000 steps: 23 min on the shared 2-core machine under a load average of 12-16 (5
+   steps/s when it was quiet, so about 4 min); LeRobot's data loading, not the model, takes two thirds of
+   each step. ACT's optimiser keeps its learning rate constant (no scheduler), so the checkpoint at step N
+   of a longer run is the run with `--steps=N` (the shipped one is step 1000 of a run stopped there).
 3. Copies the last checkpoint's `pretrained_model` (config.json, model.safetensors, processor files) to `--out`.
 """
 
@@ -84,7 +86,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
     parser.add_argument("--episodes", type=int, default=100, help="demonstrations to record if none are there")
-    parser.add_argument("--steps", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--output_dir", type=Path, default=Path("outputs/train/act_lift_base"))
     parser.add_argument("--out", type=Path, default=CHECKPOINTS / "act_lift_base")
     args = parser.parse_args()
