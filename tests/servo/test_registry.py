@@ -2,11 +2,13 @@
 in this test module) is listed, switched on and simulated like the library's own."""
 
 import json
+from unittest.mock import patch
 
 import numpy as np
 import pytest
 
 from lerobot_tear.cli.main import main
+from lerobot_tear.servo import effect as effect_registry
 from lerobot_tear.servo.effect import HOOKS, Effect, load_effect_modules, registered_effects
 from lerobot_tear.servo.effects import LIBRARY_ORDER, EffectSet
 from lerobot_tear.servo.parameter import Parameter
@@ -16,7 +18,6 @@ from lerobot_tear.so101 import JOINTS
 WRIST = JOINTS.index("wrist_flex")
 
 
-@Effect.register_subclass("harness_spring")
 class HarnessSpring(Effect):
     """A cable harness pulls one joint back toward a rest angle like a torsion spring: τ = −k·(q − q_rest)."""
 
@@ -29,8 +30,18 @@ class HarnessSpring(Effect):
 
     def external_torque(self, torque, bank):
         joint = bank.model.servo_names.index(self.joint)
-        torque[:, joint] -= self.k_nm_per_rad * (bank.q[:, joint] - np.radians(self.rest_deg))
+        spring = self.k_nm_per_rad * (bank.q - np.radians(self.rest_deg))  # a parameter may be [n_envs, n_servos]
+        torque[:, joint] -= np.broadcast_to(spring, bank.shape)[:, joint]
         return torque
+
+
+@pytest.fixture(autouse=True, scope="module")
+def harness_spring_registered():
+    """Registered for this module's tests only: registered at import, the effect would be a candidate of every
+    model-gap run of the session (pytest imports all test modules before running any)."""
+    with patch.dict(effect_registry._REGISTRY):
+        Effect.register_subclass("harness_spring")(HarnessSpring)
+        yield
 
 
 def test_the_library_registers_every_effect_under_its_stable_name_with_its_hooks():
