@@ -174,70 +174,53 @@ def plan(config: EvalConfig) -> list[Job]:
     """Every job of the evaluation, the table's first."""
     jobs = []
     policy = None if config.policy.path is None else str(config.policy.path)
-    common = {"horizon": config.horizon, "policy_path": policy, "device": config.policy.device}
+
+    def block(name: str, world: str, condition: str, method: str, seed: int, **extra: Any) -> Job:
+        """One job: `config.episodes` paired episodes of evaluation seed `seed` for one method and condition."""
+        kwargs = dict(
+            world=world,
+            condition=condition,
+            method=method,
+            seeds=episode_seeds(seed, config.episodes),
+            adapter=config.adapter(method),
+            horizon=config.horizon,
+            policy_path=policy,
+            device=config.policy.device,
+            **extra,
+        )
+        return Job(name, run_block, kwargs)
+
     for world in config.worlds:
         for condition in config.conditions:
             for method in config.runnable(config.methods):
                 for seed in config.seeds:
-                    kwargs = dict(
-                        world=world,
-                        condition=condition,
-                        method=method,
-                        seeds=episode_seeds(seed, config.episodes),
-                        adapter=config.adapter(method),
-                        **common,
-                    )
+                    extra = {}
                     if (
                         seed == config.seeds[0]
                         and condition in config.rrd_conditions
                         and method in config.rrd_methods
                     ):
-                        kwargs["rrd"] = str(config.out / "rrd" / f"{world}_{condition}_{method}.rrd")
-                    jobs.append(Job(f"table/{world}/{condition}/{method}/s{seed}", run_block, kwargs))
+                        extra["rrd"] = str(config.out / "rrd" / f"{world}_{condition}_{method}.rrd")
+                    jobs.append(block(f"table/{world}/{condition}/{method}/s{seed}", world, condition, method, seed, **extra))
     if config.mismatch:
         curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)[: config.mismatch_curves]
         for index, curve in enumerate(curves):
             for condition in MISMATCH_CONDITIONS:
                 for method in config.runnable([m for m in MISMATCH_METHODS if m in config.methods]):
                     for seed in config.seeds:
-                        kwargs = dict(
-                            world="action",
-                            condition=condition,
-                            method=method,
-                            seeds=episode_seeds(seed, config.episodes),
-                            adapter=config.adapter(method),
-                            curves=curve.to_dict(),
-                            **common,
-                        )
-                        jobs.append(Job(f"mismatch/c{index}/{condition}/{method}/s{seed}", run_block, kwargs))
+                        name = f"mismatch/c{index}/{condition}/{method}/s{seed}"
+                        jobs.append(block(name, "action", condition, method, seed, curves=curve.to_dict()))
     if config.sweep:
         stressed = [c for c in config.conditions if c in STRESSED]
+        cells = [("base", None, None)] + [("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max]
         for world in config.worlds:
             for condition in stressed:
                 for scale in config.sweep_step_scale:
-                    cells = [("base", None, None)] + [
-                        ("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max
-                    ]
                     for method, alpha, gamma in cells:
                         for seed in config.seeds:
-                            kwargs = dict(
-                                world=world,
-                                condition=condition,
-                                method=method,
-                                seeds=episode_seeds(seed, config.episodes),
-                                adapter=config.adapter(method),
-                                alpha=alpha,
-                                gamma_max=gamma,
-                                step_scale=scale,
-                                **common,
-                            )
-                            jobs.append(
-                                Job(
-                                    f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}",
-                                    run_block,
-                                    kwargs,
-                                )
-                            )
+                            name = f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}"
+                            jobs.append(block(name, world, condition, method, seed,
+                                              alpha=alpha, gamma_max=gamma, step_scale=scale))  # fmt: skip
     return jobs
 
 
