@@ -37,6 +37,10 @@ class GapConfig:
     model: Path | None = None
     # Effects switched or changed on the starting model, `lerobot-tear effects` syntax (e.g. -supply_sag).
     effects: str = ""
+    # Effects to test, comma-separated (default every registered effect), e.g. --candidates=latency,controller_gain.
+    candidates: str = ""
+    # Modules that register effects of your own (dotted names or .py paths, comma-separated): candidates too.
+    effect_modules: str = ""
     # Servo variant (sts3215_c001 7.4 V, sts3215_c018 12 V); default the model file's, the logs', else estimated.
     variant: str | None = None
     # Folder of the report, figure, JSON and calibrated model.
@@ -117,6 +121,8 @@ def run(config: GapConfig, data_paths: Sequence[str]):
     from lerobot_tear.gap.data import GapInputError, prepare, read_sources
     from lerobot_tear.gap.report import output_paths, write_outputs
     from lerobot_tear.servo.calibrated import build_servo_model, load_servo_model
+    from lerobot_tear.servo.effect import load_effect_modules
+    from lerobot_tear.servo.effects import EffectSet
     from lerobot_tear.servo.variant import DEFAULT_VARIANT
 
     paths = output_paths(config.out, config.json)
@@ -125,6 +131,13 @@ def run(config: GapConfig, data_paths: Sequence[str]):
         raise FileExistsError(f"{', '.join(existing)} already exist; choose another --out (and --json) or pass --overwrite")
     if config.mapping is not None and not any(str(p).lower().endswith(".csv") for p in data_paths):
         raise GapInputError(f"--mapping={config.mapping} reads an external CSV; none of the DATA is a .csv")
+    if config.effect_modules:
+        load_effect_modules(config.effect_modules)
+    candidates = tuple(name.strip() for name in config.candidates.split(",") if name.strip())
+    unknown = [name for name in candidates if name not in EffectSet.names()]
+    if unknown:
+        raise GapInputError(f"--candidates names unknown effects {', '.join(unknown)}; the registered ones are "
+                            f"{', '.join(EffectSet.names())} (your own: register them with --effect_modules=your.module)")
     sources = read_sources(data_paths, mapping=config.mapping, arm=config.arm, telemetry=config.telemetry)
     variant = config.variant or (load_servo_model(config.model).variant.name if config.model else None)
     data = prepare(sources, variant=variant, supply_v=config.supply_v, ambient_c=config.ambient_c,
@@ -137,7 +150,7 @@ def run(config: GapConfig, data_paths: Sequence[str]):
     if config.effects:
         description += f" with --effects={config.effects}"
     settings = GapSettings(margin=config.margin, max_terms=config.max_terms, block_s=config.block_s,
-                           bootstrap=config.bootstrap, seed=config.seed)  # fmt: skip
+                           bootstrap=config.bootstrap, seed=config.seed, candidates=candidates)  # fmt: skip
     result = analyse(data, model, settings, timestep=config.timestep, progress=config.progress,
                      start_description=description, workers=config.workers)  # fmt: skip
     return result, write_outputs(result, paths)

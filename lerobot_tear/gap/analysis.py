@@ -31,8 +31,11 @@
 from __future__ import annotations
 
 import json
+import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import TypeVar
 
 import numpy as np
 from scipy import special
@@ -46,7 +49,11 @@ from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone
 from lerobot_tear.gap.score import PROTECTION_BITS, SCORED_CHANNELS, Scores, score
 from lerobot_tear.gap.split import Block, Split, split_data
 from lerobot_tear.servo.calibrated import servo_model_to_dict
+from lerobot_tear.servo.effects import LIBRARY_ORDER
 from lerobot_tear.servo.model import ServoModel
+
+logger = logging.getLogger(__name__)
+T = TypeVar("T")
 
 TF_CHANNELS = ("current", "voltage", "temperature")
 LIKELIHOOD_CHANNELS = CHANNELS
@@ -100,6 +107,8 @@ class GapSettings:
     seed: int = 0
     max_tf_rows: int = 20000
     """Training rows a teacher-forced fit uses (evenly subsampled beyond it)."""
+    candidates: tuple[str, ...] = ()
+    """Effects to test (default: every registered one); the others are reported as left out."""
 
 
 @dataclass
@@ -282,10 +291,16 @@ class Analysis:
         self._step("diagnostics")
         diagnostics = self._diagnostics(noise)
         candidate_list, not_testable = all_candidates(self.model, self.data)
+        if settings.candidates:
+            left_out = {c.effect for c in candidate_list if c.effect not in settings.candidates}
+            candidate_list = [c for c in candidate_list if c.effect in settings.candidates]
+            not_testable |= {name: f"left out of this run (--candidates={','.join(settings.candidates)})" for name in left_out}
         candidate_list, unexcited = self._excited(candidate_list)
         not_testable |= unexcited
         self.delay = delay
+        self.failed: dict[str, str] = {}
         accepted, screens, validations = self._select(candidate_list, noise)
+        not_testable |= self.failed
         self._step("test gap")
         gap, test_predictions = self._test_gap()
         unexplained = self._unexplained(noise, accepted)
@@ -495,7 +510,14 @@ class Analysis:
                     # a free-running screen that showed nothing before is not repeated (the cheap teacher-forced ones are)
                     round_screens.append(replace(earlier, engine_note="not rescreened: no gain in the previous round"))
                     continue
-                round_screens.append(self._screen(candidate, sigma))
+                screen = self._guarded(candidate, lambda: self._screen(candidate, sigma))
+                if screen is not None and not self._finite(screen):
+                    self.failed[candidate.label] = ("every parameter value tried gave non-finite predictions (NaN or "
+                                                    "infinite) on this data: check its hooks' return values")  # fmt: skip
+                    screen = None
+                if screen is not None:
+                    round_screens.append(screen)
+            pending = [c for c in pending if c.label not in self.failed]
             previous = {s.candidate: s for s in round_screens}
             screens += [(round_, s) for s in round_screens]
             ranked = sorted((s for s in round_screens if s.train_gain >= settings.screen_gain and s.delta_bic < 0),
@@ -507,9 +529,12 @@ class Analysis:
             results = []
             for screen in tqdm(shortlist, desc=f"round {round_}: validating", unit="candidate",
                                disable=not self.progress, leave=False):  # fmt: skip
-                validation = self._validate(screen, sigma)
+                validation = self._guarded(screen.candidate, lambda: self._validate(screen, sigma))
+                if validation is None:
+                    continue
                 validations.append((round_, screen.candidate, validation))
                 results.append((screen, validation))
+            pending = [c for c in pending if c.label not in self.failed]
             passing = [(s, v) for s, v in results if v.passed]
             if not passing:
                 break
@@ -530,6 +555,27 @@ class Analysis:
             if refinement is not None:
                 pending.append(refinement)
         return accepted, screens, validations
+
+    def _guarded(self, candidate: Candidate, step: Callable[[], T]) -> T | None:
+        """`step()` (a screen or validation of `candidate`); for an effect outside the library, an exception is
+        recorded as the reason it could not be tested (None returned) and the run goes on with the others.
+
+        A user's effect runs its own code in the replay's hooks; one that raises must not stop the analysis of
+        every other candidate. An exception of a library effect is a bug of ours and keeps its traceback."""
+        if candidate.effect in LIBRARY_ORDER:
+            return step()
+        try:
+            return step()
+        except Exception as error:  # noqa: BLE001 (any failure of the user's code is reported, see above)
+            reason = f"its hooks failed on this data: {type(error).__name__}: {error}"
+            logger.warning("%s: %s; the analysis goes on without it", candidate.label, reason)
+            self.failed[candidate.label] = reason
+            return None
+
+    @staticmethod
+    def _finite(screen: Screen) -> bool:
+        """Whether any value the screen tried gave a finite prediction (its best cost is finite)."""
+        return screen.fit is None and np.isfinite(screen.train_gain) or screen.fit is not None and np.isfinite(screen.fit.cost)
 
     def _fit_channels(self, candidate: Candidate, engine: str) -> tuple[str, ...]:
         channels = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and c != "status"]
