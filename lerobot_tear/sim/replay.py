@@ -243,9 +243,16 @@ def _leave_loose_objects_alone(twin: So101Twin) -> None:
         model.geom_contype[geoms], model.geom_conaffinity[geoms] = 0, 0
 
 
+_POSITION_TABLES: dict[str, dict[str, np.ndarray]] = {}
+
+
 def _position_tables(codec: So101Codec) -> dict[str, np.ndarray]:
-    """Per joint, the LeRobot position of every raw step (what `codec.normalize` returns), built once per replay."""
-    return {j: np.array([codec.normalize({j: r})[j] for r in range(STEPS_PER_REV)]) for j in codec.joints}
+    """Per joint, the LeRobot position of every raw step (what `codec.normalize` returns), built once per
+    calibration and normalisation: 4096 LeRobot calls per joint took a tenth of a model-gap run's replays."""
+    key = repr([(j, codec.bus.calibration[j], codec.bus.motors[j]) for j in codec.joints])
+    if key not in _POSITION_TABLES:
+        _POSITION_TABLES[key] = {j: np.array([codec.normalize({j: r})[j] for r in range(STEPS_PER_REV)]) for j in codec.joints}
+    return _POSITION_TABLES[key]
 
 
 def _assemble(

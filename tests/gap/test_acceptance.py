@@ -30,33 +30,21 @@ import pytest
 
 from lerobot_tear.cli.import_log import write_log
 from lerobot_tear.cli.main import main
-from lerobot_tear.gap.data import strip_metadata
 from lerobot_tear.telemetry.log import TelemetryLog, read_telemetry_log
 
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
 
 pytestmark = pytest.mark.slow
 
-SESSION = ("sim-record", "--scenario.type=identify", "--scenario.multisine_s=10", "--duration=75", "--seed=3")
 ANALYSIS = ("--supply_v=5", "--ambient_c=25", "--max_terms=2", "--bootstrap=100", "--progress=false")
 PERIOD_S = 1 / 30
 """sim-record's default 30 Hz."""
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory) -> Callable[[str], TelemetryLog]:
-    """The stripped session recorded with `--effects=spec` (each recorded once per module)."""
-    folder = tmp_path_factory.mktemp("acceptance")
-    recorded: dict[str, TelemetryLog] = {}
-
-    def record(spec: str) -> TelemetryLog:
-        if spec not in recorded:
-            path = folder / f"session{len(recorded)}.parquet"
-            assert main([*SESSION, *([f"--effects={spec}"] if spec else []), f"--out={path}"]) == 0
-            recorded[spec] = strip_metadata(read_telemetry_log(path))
-        return recorded[spec]
-
-    return record
+def session(identify_session) -> Callable[[str], TelemetryLog]:
+    """The stripped session recorded with `--effects=spec` (each recorded once per test run, `conftest.py`)."""
+    return lambda spec: read_telemetry_log(identify_session(spec))
 
 
 @pytest.fixture(scope="module")
@@ -65,12 +53,15 @@ def analysed(tmp_path_factory) -> Callable[..., dict]:
     folder = tmp_path_factory.mktemp("analyses")
     count = iter(range(1000))
 
-    def run(log: TelemetryLog, start: str = "") -> dict:
+    def run(log: TelemetryLog, start: str = "", candidates: str = "") -> dict:
+        """`candidates` restricts the effects tested where a test is about something else than naming from the
+        whole library (the alignment, two effects at once); the null and hidden-effect cases test every one."""
         k = next(count)
         path = folder / f"data{k}.parquet"
         write_log(log, path)
         out = folder / f"gap{k}"
         argv = ["gap", str(path), *ANALYSIS, f"--out={out}"] + ([f"--effects={start}"] if start else [])
+        argv += [f"--candidates={candidates}"] if candidates else []
         assert main(argv) == 0
         result = json.loads((out / "gap.json").read_text())
         assert result["noise_check"]["passed"], result["noise_check"]["message"]
@@ -158,9 +149,14 @@ def test_an_effect_this_session_does_not_test(effect):
 # --- two effects at once ----------------------------------------------------------------------------------------
 
 
+TWO_EFFECTS_CANDIDATES = "controller_gain,latency,supply_sag,copper_tempco,sensor_bias"
+"""The two hidden effects and their near-aliases (`lerobot_tear.gap.candidates.PROFILES`)."""
+
+
 def test_two_hidden_effects_are_both_named(session, analysed):
-    """The controller-gain session analysed without supply sag: the position loop and the supply both differ."""
-    result = analysed(session("+controller_gain,controller_gain:p_scale=0.5"), "-supply_sag")
+    """The controller-gain session analysed without supply sag: the position loop and the supply both differ.
+    The candidates are the two and their near-aliases (each one alone is named from the whole library above)."""
+    result = analysed(session("+controller_gain,controller_gain:p_scale=0.5"), "-supply_sag", TWO_EFFECTS_CANDIDATES)
     assert sorted(named(result)) == ["controller_gain", "supply_sag"]
     assert value(result, "controller_gain.p_scale") == pytest.approx(0.5, rel=0.1)
     assert value(result, "supply_sag.r_ohm") == pytest.approx(0.15, rel=0.1)
@@ -168,6 +164,10 @@ def test_two_hidden_effects_are_both_named(session, analysed):
 
 
 # --- perturbations of the data itself ---------------------------------------------------------------------------
+
+ALIGNMENT_CANDIDATES = "latency,controller_gain,sensor_bias"
+"""What a delay or an encoder offset left in the data would be mistaken for: a transport delay, a changed
+position gain (its alias), a position-reading offset. The alignment tests are about what the alignment removes."""
 
 DELAY_ROWS = 3
 """A pure delay of 3 rows (0.1 s): every measured channel lags the goal."""
@@ -179,7 +179,7 @@ def test_a_pure_delay_in_the_data_is_found_by_the_alignment(session, analysed):
         frame[goals] = frame[goals].shift(-DELAY_ROWS)  # the goal of row i is what the arm answers at i + 3
         return frame.iloc[:-DELAY_ROWS]
 
-    result = analysed(with_frame(session(""), delay))
+    result = analysed(with_frame(session(""), delay), candidates=ALIGNMENT_CANDIDATES)
     found = result["delay"]
     assert found["significant"]
     assert found["delay_s"] == pytest.approx(DELAY_ROWS * PERIOD_S, abs=0.5 * PERIOD_S)
@@ -194,7 +194,7 @@ def test_an_encoder_offset_in_the_data_is_removed_by_the_alignment_not_named(ses
         frame["elbow_flex.pos"] = frame["elbow_flex.pos"] + ENCODER_OFFSET_DEG
         return frame
 
-    result = analysed(with_frame(session(""), offset))
+    result = analysed(with_frame(session(""), offset), candidates=ALIGNMENT_CANDIDATES)
     assert result["alignment"]["applied_deg"]["elbow_flex"] == pytest.approx(ENCODER_OFFSET_DEG, abs=0.2)
     assert set(result["alignment"]["applied_deg"]) == {"elbow_flex"}
     assert named(result) == []

@@ -17,9 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_tear.cli.import_log import write_log
 from lerobot_tear.cli.main import main
-from lerobot_tear.gap.data import strip_metadata
 from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.so101 import JOINTS
 from lerobot_tear.viz.rrd import read_rrd
@@ -34,15 +32,9 @@ ON_WITH_NOTHING_TO_FIT = ("current_limit", "overload_protection", "back_emf", "d
 
 
 @pytest.fixture(scope="module")
-def stripped_session(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("hidden")
-    recorded = folder / "recorded.parquet"
-    argv = ["sim-record", "--scenario.type=identify", "--scenario.multisine_s=10", "--duration=75", "--seed=3",
-            f"--out={recorded}"]  # fmt: skip
-    assert main(argv) == 0
-    stripped = folder / "stripped.parquet"
-    write_log(strip_metadata(read_telemetry_log(recorded)), stripped)
-    return stripped
+def stripped_session(identify_session) -> Path:
+    """The nominal identification session (`conftest.py`: recorded once per test run, metadata stripped)."""
+    return identify_session("")
 
 
 @pytest.mark.slow
