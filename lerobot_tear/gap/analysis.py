@@ -449,6 +449,13 @@ class Analysis:
         span = float(np.nanmax(np.ptp(temperature, axis=0))) if temperature.size else 0.0
         for candidate in candidates:
             profile = candidate.profile
+            scored = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and c != "status"]
+            if not scored:
+                not_testable[candidate.effect] = (
+                    f"every channel it changes ({', '.join(candidate.fitted_channels())}) is one the replay cannot "
+                    "reproduce on this data (see the noise check)"
+                )  # fmt: skip
+                continue
             if profile.regressor is not None:
                 x = np.abs(np.nan_to_num(profile.regressor(self.data)))[self.train_rows]
                 self._excitation[candidate] = float(x.mean()) if x.size else 0.0
