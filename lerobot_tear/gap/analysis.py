@@ -451,7 +451,7 @@ class Analysis:
             profile = candidate.profile
             scored = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and c != "status"]
             if not scored:
-                not_testable[candidate.effect] = (
+                not_testable[candidate.label if profile.separate_parameters else candidate.effect] = (
                     f"every channel it changes ({', '.join(candidate.fitted_channels())}) is one the replay cannot "
                     "reproduce on this data (see the noise check)"
                 )  # fmt: skip

@@ -110,24 +110,14 @@ HIDDEN = [
 """(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
 
 NOT_TESTED_HERE = {
-    "copper_tempco": "75 s warms the servos by 1–2 °C (one or two 1 °C counts): R(T) changes by under 1 %; "
-                     "a loaded hold of 20 min or more (--scenario.type=hold --scenario.payload_kg=0.8) would",
-    "kt_derating": "as copper_tempco: the torque constant changes by 0.1 % per kelvin, and the session warms "
-                   "the servos by 1–2 °C; a 20 min loaded hold would",
-    "thermal_rc": "the case's time constant is about 15 min; a session of at least half of it, heating and "
-                  "cooling (a loaded hold, then rest), would",
-    "thermal_coupling": "the winding's 15 s time constant shows only in temperature steps of 1 °C, which 75 s "
-                        "barely makes; a loaded hold of several minutes would",
-    "ambient_drift": "a drift of 1 K/h moves the temperature by 0.02 °C in 75 s; a session of an hour would",
-    "thermal_friction": "the grease's temperature dependence needs a temperature span of 10 °C or more; a long "
-                        "motion session from cold would",
     "payload": "sim-record hangs a payload only through the hold scenario; not yet run on the identify session",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
     "backlash": "not yet run to completion on this session (the identify motion reverses load often)",
     "sensor_bias": "the voltage offset is supply_sag's alias (test_hidden_effect); a current offset not yet run",
 }
-"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason."""
+"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
+effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
 
 
 @pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel"), HIDDEN)

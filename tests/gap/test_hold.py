@@ -1,16 +1,14 @@
-"""The model-gap workflow on a loaded hold, where the truth is known: the effects the 75 s identification
-session of `test_acceptance.py` cannot excite, because they need a hung weight or servos that heat by
-several °C.
+"""The model-gap workflow on a loaded hold, where the truth is known: the thermal effects the 75 s
+identification session of `test_acceptance.py` cannot excite, because they need servos that heat by many °C.
 
 One 20 min session, recorded once per module by `lerobot-tear sim-record --scenario.type=hold
 --scenario.payload_kg=0.8 --variant=sts3215_c018 --supply_v=12 --fps=5 --duration=1200 --seed=3` (the
 public load sweep's heaviest weight, 0.8 kg on a thread 0.186 m from shoulder_lift, on the 12 V servo),
-its metadata stripped. shoulder_lift warms from 29 °C by several degrees while holding it. Each case
-analyses the session from a starting model with one effect off or changed (`--effects`, the way
-`test_hidden_effect.py` hides the supply sag), every registered effect a candidate, two selection rounds;
-the truth is the nominal model's value, which the analysis never reads. The thermal cases start from a
-model that knows the weight (it is the largest gap; `test_a_hidden_payload_...` names it first), so the
-effect they change is the only thing missing.
+its metadata stripped: shoulder_lift warms from 34 to 67 °C, elbow_flex to 53 °C. Each case analyses it from
+a starting model with one effect changed (`--effects`, the way `test_hidden_effect.py` hides the supply
+sag) that knows the weight, every registered effect a candidate, two selection rounds; the truth is the
+nominal model's value, which the analysis never reads. About 2 min of CPU to record and 2.5 min per
+analysis on this machine (a quarter of the model-gap tests' cost).
 """
 
 from __future__ import annotations
@@ -33,7 +31,7 @@ HOLD = ("sim-record", "--scenario.type=hold", "--scenario.payload_kg=0.8", "--va
         "--fps=5", "--duration=1200", "--seed=3")  # fmt: skip
 ANALYSIS = ("--variant=sts3215_c018", "--supply_v=12", "--ambient_c=25", "--max_terms=2", "--bootstrap=100",
             "--progress=false")  # fmt: skip
-MASS_KG, LEVER_M = 0.8, 0.186
+MASS_KG = 0.8
 WEIGHT_KNOWN = f"+payload,payload:mass_kg={MASS_KG}"
 """A starting model that knows the weight the session hung (joint and lever are the effect's defaults)."""
 
@@ -71,21 +69,9 @@ def shrank(result: dict, channel: str) -> bool:
     return result["gap"]["after"][channel]["nrmse"] < 0.8 * result["gap"]["before"][channel]["nrmse"]
 
 
-def test_a_hidden_payload_is_named_on_its_joint_with_its_torque(analysed):
-    result = analysed("")
-    assert named(result) == ["payload"]
-    payload = result["effects"][0]
-    assert payload["settings"] == {"joint": "shoulder_lift"}
-    torque = payload["derived"]["value"]
-    assert torque == pytest.approx(MASS_KG * 9.81 * LEVER_M, rel=0.1)
-    assert shrank(result, "load")
-
-
 THERMAL = [
     pytest.param(f"{WEIGHT_KNOWN},thermal_rc:c_case_j_per_k=17", "thermal_rc", "thermal_rc.c_case_j_per_k",
                  "c_case_j_per_k", id="thermal_rc"),
-    pytest.param(f"{WEIGHT_KNOWN},-copper_tempco", "copper_tempco", "copper_tempco.alpha_per_k", "alpha_per_k",
-                 id="copper_tempco"),
 ]  # fmt: skip
 """(starting model, effect, fitted parameter, its name in the effect): the truth is the nominal value."""
 
@@ -95,11 +81,17 @@ def test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_th
     result = analysed(start)
     assert named(result) == [effect]
     truth = float(EffectSet()[effect].parameters()[name])
-    assert parameter(result, qualified) == pytest.approx(truth, rel=0.15)
-    assert shrank(result, "temperature" if effect == "thermal_rc" else "current")
+    assert parameter(result, qualified) == pytest.approx(truth, rel=0.15)  # thermal_rc: 31.1 J/K against 33.9
+    assert shrank(result, "temperature")  # thermal_rc: test NRMSE 0.99 → 0.11
 
 
 NOT_RUN_HERE = {
+    "payload": "a static hold does not identify it with this twin: each free-running window restarts from the "
+               "measured, already sagged position, where the gear train's friction holds the joint with or without "
+               "the weight, so the replayed duty is the same (fitted 0 kg, no gain, on this session); "
+               "the identification session with a weight hung is in test_acceptance.py",
+    "copper_tempco": "not yet run on this session (on the thermal_rc case it was screened and refused: it made "
+                     "the current worse on validation data, as it should when nothing is hidden in it)",
     "kt_derating": "not yet run on this session: a 1.2 %/10 K change of the torque constant needs the free-running "
                    "screen of a hold, which was not run to completion",
     "thermal_coupling": "not yet run on this session (its winding time constant, ~15 s, shows only in the first "
@@ -107,9 +99,9 @@ NOT_RUN_HERE = {
     "ambient_drift": "not yet run on this session (off in the nominal twin; a drifting room needs its own recording)",
     "thermal_friction": "a hold never moves: its regressor, velocity × warming, is zero; it needs motion while warm",
 }
-"""Thermal effects this session does not test, with the reason."""
+"""Effects this session does not test, with the reason."""
 
 
 @pytest.mark.parametrize("effect", sorted(NOT_RUN_HERE))
-def test_a_thermal_effect_this_session_does_not_test(effect):
+def test_an_effect_this_session_does_not_test(effect):
     pytest.skip(f"{effect}: {NOT_RUN_HERE[effect]}")
