@@ -106,6 +106,8 @@ HIDDEN = [
     pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
     pytest.param("+controller_gain,controller_gain:p_scale=0.5", "controller_gain", "controller_gain.p_scale", 0.5, "pos",
                  id="controller_gain"),  # fmt: skip
+    pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "sensor_bias", "sensor_bias.current_a", 0.03, "current",
+                 id="current_offset"),  # fmt: skip
 ]
 """(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
 
@@ -116,7 +118,6 @@ NOT_TESTED_HERE = {
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
     "backlash": "not yet run to completion on this session (the identify motion reverses load often)",
-    "sensor_bias": "the voltage offset is supply_sag's alias (test_hidden_effect); a current offset not yet run",
 }
 """Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
 effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
@@ -128,7 +129,7 @@ def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_te
 ):
     result = analysed(session(spec))
     assert named(result) == [effect]
-    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, controller gain 0.52
+    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, gain 0.52, offset 0.0304 A
     assert shrank(result, channel)
     assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
 
