@@ -117,7 +117,9 @@ NOT_TESTED_HERE = {
                "(external_coeff at its 0.9 bound), not payload; a static hold does not identify it (test_hold.py)",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
-    "backlash": "not yet run to completion on this session (the identify motion reverses load often)",
+    "backlash": "run once with +backlash,backlash:gap_deg=1.5, open: named alone (validation error −16 %, test "
+                "position NRMSE 0.0077 → 0.0052) but fitted 1.00° against 1.5°: the free-running refit searches "
+                "±0.15° around the screen's coarse grid point (0, 1, 2, 3°), where the cost is stepped",
 }
 """Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
 effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
