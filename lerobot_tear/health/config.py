@@ -31,8 +31,6 @@ class ForecastConfig:
     (off by default, so recorded datasets keep their shape)."""
     update_interval_s: float = 2.0
     """Seconds between filter updates (and new forecasts); ticks in between only accumulate the load."""
-    load_window_s: float = 60.0
-    """The present load is the mean Joule heat over this window; its spread widens the band."""
     min_history_s: float = 60.0
     """Telemetry a joint needs before its first forecast."""
     max_age_s: float = 5.0
@@ -49,7 +47,6 @@ class ForecastConfig:
             "warn_minutes": (self.warn_minutes, 0.0),
             "warn_interval_s": (self.warn_interval_s, 0.0),
             "update_interval_s": (self.update_interval_s, MIN_UPDATE_INTERVAL_S),
-            "load_window_s": (self.load_window_s, 0.0),
             "min_history_s": (self.min_history_s, 0.0),
             "max_age_s": (self.max_age_s, 0.0),
             "max_gap_s": (self.max_gap_s, 0.0),
@@ -58,11 +55,6 @@ class ForecastConfig:
         for name, (value, low) in checks.items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < low:
                 raise ValueError(f"forecast.{name} must be a finite number of at least {low:g}, got {value!r}")
-        if self.load_window_s < self.update_interval_s:
-            raise ValueError(
-                f"forecast.load_window_s ({self.load_window_s:g} s) must span at least one update interval "
-                f"(forecast.update_interval_s = {self.update_interval_s:g} s)"
-            )
         for name in ("limit_c", "ambient_c"):
             value = getattr(self, name)
             if value is not None and (isinstance(value, bool) or not math.isfinite(value) or not -20.0 <= value <= 120.0):

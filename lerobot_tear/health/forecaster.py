@@ -6,12 +6,20 @@ reaches a limit, with an uncertainty band, from the telemetry as it arrives.
         result = forecaster.update(record)         # every `update_interval_s`: filter + forecast (~ms)
         result.minutes_to_limit                    # [n_joints]: inf "not reached", NaN "no forecast"
 
-Every `update_interval_s` the estimator (`lerobot_tear.health.estimator`) folds the interval's mean load and
-reading in; the forecast then asks the servo model's own closed-form response (`servo.thermal.forecast`),
-for every member of the posterior and every sigma point of its heat gain, ambient offset and the recent load's
-spread, and of how the present load's current rises with temperature (`lerobot_tear.health.sensitivity`),
-where the case settles and when it reaches the limit. The mixture's weighted median is the forecast,
-its 2.5–97.5 % quantiles the band (the outer sigma points lie at ±√5σ ≈ ±2.2σ).
+The heat input is estimated from two observations. The electrical one: the motor current the telemetry
+gives, smoothed by the current filter (`lerobot_tear.health.sensitivity`: the present current and how it rises
+with the winding temperature), and its Joule heat i²·R(T) by the servo model's relations. The thermal one:
+the temperature response itself — the network filter (`lerobot_tear.health.estimator`) reads the case
+temperature and corrects the electrical heat by its heat gain k and ambient offset b, so heat the electrical
+model misses, or a current register that reads low, shows up in k.
+
+Every `update_interval_s` the network filter is driven by the interval's heat — the measured current where
+a fresh reading covers the interval, the current filter's estimate across a gap (a log that keeps a window of
+readings a minute) — and corrected by the interval's mean reading. The forecast then asks the servo model's
+own closed-form response (`servo.thermal.forecast`), for every member of the posterior and every sigma point
+of its heat gain, ambient offset, the present current and its rise with temperature, where the case settles
+and when it reaches the limit. The mixture's weighted median is the forecast, its 2.5–97.5 % quantiles the
+band (the outer sigma points lie at ±√5σ ≈ ±2.2σ).
 
 A joint gets no forecast (NaN, with the reason in `status`) while its telemetry is missing, stale or out of
 range, and until it has `min_history_s` of usable telemetry: never a number that the data do not support.
@@ -20,7 +28,6 @@ range, and until it has `min_history_s` of usable telemetry: never a number that
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Final
@@ -45,7 +52,7 @@ STS3215 produces. The log's `<joint>.forecast_status` holds the index."""
 OK, WARMING_UP, MISSING, STALE, OUT_OF_RANGE = range(len(FORECAST_STATES))
 QUANTILES: Final = (0.025, 0.5, 0.975)
 SIGMA_DIMENSIONS: Final = 4
-"""Heat gain, ambient offset, the present load, the load's current rise per kelvin."""
+"""Heat gain, ambient offset, the present motor current, its rise per kelvin."""
 SIGMA_SCALE: Final = math.sqrt(SIGMA_DIMENSIONS + 1.0)
 """Sigma points at ±√5σ ≈ ±2.2σ: n + κ = 5 for four dimensions (κ = 1), so the centre keeps weight κ/(n + κ)."""
 SIGMA_WEIGHTS: Final = np.array([1.0 / SIGMA_SCALE**2] + [0.5 / SIGMA_SCALE**2] * (2 * SIGMA_DIMENSIONS))
@@ -125,17 +132,20 @@ class HealthForecast:
 
 
 class _Interval:
-    """Load and readings accumulated since the last update, per joint."""
+    """Load and readings accumulated since the last update, per joint: `seconds` of telemetry, of which
+    `fresh_s` are covered by a reading at most `max_age_s` old (its current is the interval's measured load)."""
 
     def __init__(self, n: int) -> None:
         self.current_sq_s = np.zeros(n)
         self.voltage_s = np.zeros(n)
         self.seconds = np.zeros(n)
+        self.fresh_current_sq_s = np.zeros(n)
+        self.fresh_s = np.zeros(n)
         self.reading_sum = np.zeros(n)
         self.readings = np.zeros(n, dtype=np.int64)
 
     def clear(self) -> None:
-        for array in (self.current_sq_s, self.voltage_s, self.seconds, self.reading_sum):
+        for array in (self.current_sq_s, self.voltage_s, self.seconds, self.fresh_current_sq_s, self.fresh_s, self.reading_sum):
             array[:] = 0.0
         self.readings[:] = 0
 
@@ -188,8 +198,6 @@ class ThermalForecaster:
         self._joint_model = copy_servos(model, self.joints, self.joints)  # the electrical fallback, per joint
         n = len(self.joints)
         self._interval = _Interval(n)
-        window = max(1, math.ceil(self.config.load_window_s / self.config.update_interval_s))
-        self._loads: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=window)
         self._last_time: float | None = None
         self._interval_start: float | None = None
         self._held_current_sq = np.full(n, np.nan)
@@ -219,7 +227,10 @@ class ThermalForecaster:
         if self._last_time is not None:
             dt = t - self._last_time
             held = np.isfinite(self._held_current_sq) & (t - self._last_valid <= self.config.max_gap_s)
+            fresh = np.where(held, np.clip(self.config.max_age_s - (self._last_time - self._last_valid), 0.0, dt), 0.0)
             self._interval.current_sq_s += np.where(held, self._held_current_sq * dt, 0.0)
+            self._interval.fresh_current_sq_s += np.where(held, self._held_current_sq * fresh, 0.0)
+            self._interval.fresh_s += fresh
             self._interval.voltage_s += np.where(held, self._held_voltage * dt, 0.0)
             self._interval.seconds += np.where(held, dt, 0.0)
             self._history_s += np.where(held & self.estimator.started, dt, 0.0)
@@ -290,19 +301,30 @@ class ThermalForecaster:
         interval = self._interval
         covered = interval.seconds > 0
         with np.errstate(invalid="ignore", divide="ignore"):
-            current_sq = np.where(covered, interval.current_sq_s / interval.seconds, 0.0)
             voltage = np.where(covered, interval.voltage_s / interval.seconds, np.nan)
             reading = interval.reading_sum / interval.readings
+            measured_sq = np.where(interval.fresh_s > 0, interval.fresh_current_sq_s / interval.fresh_s, 0.0)
         running = self.estimator.started & covered
-        self.estimator.predict(dt, running, current_sq, np.nan_to_num(voltage), self.ambient_c)
         read = running & (interval.readings > 0)
+        self._learn_sensitivity(dt, read & (interval.fresh_s > 0), measured_sq)
+        self.estimator.predict(dt, running, self._interval_heat_current_sq(), np.nan_to_num(voltage), self.ambient_c)
         self.estimator.observe(read, np.nan_to_num(reading))
-        self._learn_sensitivity(dt, read, current_sq)
-        self._loads.append((np.where(covered, current_sq, np.nan), np.where(covered, interval.seconds, 0.0)))
         interval.clear()
         ready = running & (self._history_s >= self.config.min_history_s)
         status = np.where(ready, OK, WARMING_UP)
         self._latest = self._forecast(t, ready, voltage).masked(status)
+
+    def _interval_heat_current_sq(self) -> np.ndarray:
+        """[n_joints] the mean i² [A²] that heated each joint over the interval: measured while a fresh reading
+        covers it, the current filter's present current across the rest (one held reading would carry its
+        ±25 % scatter over the whole gap); the held reading where the filter does not track the joint."""
+        interval = self._interval
+        present, _ = self.sensitivity.present(self._winding_estimate())
+        gap_sq = np.where(np.isfinite(present), present**2, np.nan)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            held_sq = interval.current_sq_s - interval.fresh_current_sq_s
+            gap = np.where(np.isfinite(gap_sq), gap_sq * (interval.seconds - interval.fresh_s), held_sq)
+            return np.where(interval.seconds > 0, (interval.fresh_current_sq_s + gap) / interval.seconds, 0.0)
 
     def _winding_estimate(self) -> np.ndarray:
         """[n_joints] posterior mean of the winding temperature (NaN before a joint starts)."""
@@ -384,14 +406,14 @@ class ThermalForecaster:
         )
 
     def _present_load(self) -> tuple[np.ndarray, np.ndarray]:
-        """Mean motor current squared [A²] over the load window, and the spread of its intervals' means."""
-        values = np.array([v for v, _ in self._loads])
-        seconds = np.array([s for _, s in self._loads])
-        total = seconds.sum(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.nansum(np.nan_to_num(values) * seconds, axis=0) / total
-            sd = np.sqrt(np.nansum(seconds * (np.nan_to_num(values) - mean) ** 2, axis=0) / total)
-        return np.nan_to_num(mean), np.nan_to_num(sd)
+        """The present motor current squared [A²] per joint and its standard deviation: the current filter's
+        estimate at the filtered winding temperature (the last interval's measured load where the filter does
+        not track the joint: an idle servo)."""
+        present, log_sd = self.sensitivity.present(self._winding_estimate())
+        tracked = np.isfinite(present)
+        fallback = np.where(self._held_current_sq >= 0, self._held_current_sq, 0.0)
+        load = np.where(tracked, present**2, fallback)
+        return load, np.where(tracked, 2.0 * log_sd * load, 0.0)
 
 
 def weighted_quantiles(values: np.ndarray, weights: np.ndarray, quantiles: Sequence[float]) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""How much the motor current of a held load rises with the winding temperature, learnt from the telemetry.
+"""The electrical observation of each servo's heat input: the present motor current, smoothed, and how much
+it rises with the winding temperature, learnt from the telemetry.
 
 At a constant mechanical load the current rises as the servo heats: the magnets weaken, so the same torque
 needs i = τ/kt(T_w) (the servo model's kt_derating; `servo.thermal.held_torque_current_per_k` is the prior,
@@ -13,6 +14,11 @@ small random walk (a load that drifts); a change of load — an innovation beyon
 by a alone (its variance is reset), so picking up another object is not read as a temperature effect. A joint
 whose load keeps changing therefore keeps the prior for s; a steady hold that heats teaches s, and its
 remaining uncertainty widens the forecast's band (`lerobot_tear.health.forecaster`).
+
+The same filter is the forecast's estimate of the present current (`present`): exp(a + s·(T_w − T_ref)) with
+its uncertainty, rather than the last interval's reading. Present_Current scatters by ~±3 counts of ~20
+from one reading to the next (the load sweep's 800 g hold), so one reading's i² is ±25 % off; the filter
+averages the readings of a steady load and follows a change of load at once (a jump).
 """
 
 from __future__ import annotations
@@ -51,6 +57,9 @@ class CurrentSensitivity:
         self.cov = np.zeros((n_joints, 2, 2))
         self.reference_c = np.full(n_joints, np.nan)
         self.started = np.zeros(n_joints, dtype=bool)
+        self.tracking = np.zeros(n_joints, dtype=bool)
+        """Joints whose latest interval was folded in: their level is the present load's (an idle servo's, below
+        `MIN_CURRENT_A`, or one not read since a gap is not)."""
 
     @property
     def per_k(self) -> np.ndarray:
@@ -61,6 +70,16 @@ class CurrentSensitivity:
     def per_k_sd(self) -> np.ndarray:
         """[n_joints] its standard deviation [1/K]."""
         return np.sqrt(self.cov[:, 1, 1])
+
+    def present(self, winding_c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """[n_joints] the present motor current [A] at winding temperature `winding_c` [°C], exp(a + s·(T_w −
+        T_ref)), and the standard deviation of its logarithm; NaN where the filter is not `tracking`."""
+        x = winding_c - self.reference_c
+        h = np.stack([np.ones_like(x), x], axis=-1)
+        with np.errstate(invalid="ignore"):
+            log_current = (h * self.mean).sum(axis=-1)
+            sd = np.sqrt(np.maximum(np.einsum("ni,nij,nj->n", h, self.cov, h), 0.0))
+        return np.where(self.tracking, np.exp(log_current), np.nan), np.where(self.tracking, sd, np.nan)
 
     def start(self, joints: np.ndarray, winding_c: np.ndarray, prior_per_k: np.ndarray, prior_sd_per_k: float) -> None:
         """Start the joints of `joints` (a mask) not started yet at the prior s ~ N(`prior_per_k`, sd²), with
@@ -75,12 +94,14 @@ class CurrentSensitivity:
         """Forget the level of `joints` (a mask; after a gap the load is unknown); s is kept."""
         self.cov[joints, 0, 0] = self.noise.level_sd**2
         self.cov[joints, 0, 1] = self.cov[joints, 1, 0] = 0.0
+        self.tracking[joints] = False
 
     def update(self, dt: float, joints: np.ndarray, winding_c: np.ndarray, current_a: np.ndarray) -> None:
         """Fold in one interval of `dt` seconds: the rms motor current [A] at the winding temperature [°C], for
         the started joints of `joints` (a mask) whose current is above `MIN_CURRENT_A`."""
         with np.errstate(invalid="ignore"):
             use = joints & self.started & np.isfinite(winding_c) & (current_a > MIN_CURRENT_A)
+        self.tracking = np.where(joints, use, self.tracking)
         if not use.any():
             return
         cov = self.cov.copy()

@@ -56,6 +56,24 @@ def test_a_current_register_reading_low_is_learnt_as_a_heat_gain():
     assert result.timestamp + 60.0 * result.minutes_to_limit[1] == pytest.approx(truth, rel=0.15)
 
 
+def test_a_log_of_ten_second_windows_a_minute_apart_with_scattered_current_is_not_misread_as_a_heat_gain():
+    # The public load sweep's sampling: 1 Hz readings for 10 s of every minute, Present_Current scattered by
+    # 13 % (σ of ln i; ±3 counts of ~23) from one reading to the next, every joint with its own scatter. The
+    # heat between windows is the filtered current's, not one reading carried across the gap, so the heat gain
+    # stays at the true 1 and the forecasts centre on the closed form.
+    rng = np.random.default_rng(2)
+    sampled = []
+    for record in hold_records(16.0):
+        if record.timestamp % 60.0 < 10.0:
+            scatter = np.exp(rng.normal(0.0, 0.13, record.current.shape))
+            sampled.append(replace(record, current=record.current * scatter))
+    _, results = run(sampled)
+    assert results[-1].heat_gain == pytest.approx(np.ones(len(JOINTS)), abs=0.08)
+    late = np.array([r.timestamp + 60.0 * r.minutes_to_limit for r in results if r.timestamp >= 8 * 60.0])
+    assert np.isfinite(late).all()
+    assert np.median(late, axis=0) == pytest.approx(np.full(len(JOINTS), crossing_s(35.0, 0.5, LIMIT)), rel=0.10)
+
+
 def test_a_load_whose_steady_state_stays_below_the_limit_is_not_reached():
     _, results = run(hold_records(10.0, motor_current=0.3))  # settles at 42.8 °C
     result = results[-1]

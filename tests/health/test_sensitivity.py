@@ -70,3 +70,26 @@ def test_the_forecast_expects_the_heat_of_a_current_that_rises_as_the_servo_heat
     result = [forecaster.update(record) for record in records][-1]
     assert result.current_per_k[1] == pytest.approx(rise, abs=0.002)
     assert result.timestamp + 60.0 * result.minutes_to_limit[1] == pytest.approx(crossing, rel=0.05)
+
+
+def test_the_present_current_of_a_steady_hold_is_the_mean_of_many_scattered_readings():
+    rng = np.random.default_rng(1)
+    filter_ = started()
+    for _ in range(150):  # 5 minutes of 2 s intervals at one temperature, 10 % scatter each
+        filter_.update(2.0, np.array([True]), np.array([40.0]), np.array([0.7 * math.exp(rng.normal(0.0, 0.1))]))
+    current, log_sd = filter_.present(np.array([40.0]))
+    assert current[0] == pytest.approx(0.7, rel=0.03)
+    assert log_sd[0] < 0.1 / 3  # far tighter than one interval's reading
+    warmer, _ = filter_.present(np.array([50.0]))
+    assert warmer[0] == pytest.approx(current[0] * math.exp(10 * filter_.per_k[0]))  # it rises as learnt
+
+
+def test_an_idle_servo_or_one_not_read_since_a_gap_has_no_present_current():
+    filter_ = started()
+    filter_.update(2.0, np.array([True]), np.array([40.0]), np.array([0.7]))
+    assert np.isfinite(filter_.present(np.array([40.0]))[0]).all()
+    filter_.update(2.0, np.array([True]), np.array([40.0]), np.array([0.001]))  # the arm put its load down
+    assert np.isnan(filter_.present(np.array([40.0]))[0]).all()
+    filter_.update(2.0, np.array([True]), np.array([40.0]), np.array([0.7]))
+    filter_.new_level(np.array([True]))  # a gap: the load is unknown
+    assert np.isnan(filter_.present(np.array([40.0]))[0]).all()
