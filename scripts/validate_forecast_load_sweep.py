@@ -10,7 +10,9 @@ and the idle current, the teacher-forced thermal replay, scipy's least_squares �
 over the held-out run as it would live. Reported: the forecast made from the first 5, 10 and 15 minutes
 (the last one made by then), against the crossing of `--limit_c` (65 °C, where the sweep stopped its 800 g
 hold) that the run shows. With `--model`, every run is forecast with that file; its provenance says what it
-was fitted on, and a run that is among the fitted data is marked "not a validation".
+was fitted on, and a run that is among the fitted data is marked "not a validation". A second table checks
+the forecast's physics where the crossing time cannot: where each forecast put the temperature 5 minutes on,
+against the readings then.
 
 The replay assumes equally spaced rows, and the sweep keeps ~10 s windows a minute apart, so the
 calibration replays a 1 s grid with the measured inputs interpolated across the gaps and compares at the
@@ -45,6 +47,11 @@ FITTED = ("thermal_rc.c_case_j_per_k", "thermal_rc.r_case_ambient_k_per_w", "mot
 FROM_MINUTES = (5, 10, 15)
 TOLERANCE = 0.20
 """Acceptance of issue #10: the crossing time within ±20 %."""
+PATH_LEAD_S = 300.0
+"""The forecast path checked against the readings: where the case was predicted to be 5 minutes on."""
+PATH_BINS_MIN = ((1, 5), (5, 10), (10, 15), (15, 20), (20, 25))
+WINDOW_GAP_S = 20.0
+"""The sweep keeps ~10 s windows a minute apart: rows further apart than this start a new window."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,6 +206,17 @@ def report(rows: list[tuple[str, str, JointTrace]], fits: dict, limit_c: float) 
                 f"| {label} | {used} | {_minutes(actual)} | {minutes} min ({made / 60:.1f}) | {_minutes(predicted)} "
                 f"[{_minutes(low)}, {_minutes(high)}] | {error} | {verdict} |"
             )
+    lines += ["", f"Where each forecast put the temperature {PATH_LEAD_S / 60:g} minutes on, minus the readings then "
+              "(the mean of their ~10 s windows, interpolated between windows; readings are whole °C): mean [worst]:", "",
+              "| run | " + " | ".join(f"made {a}–{b} min" for a, b in PATH_BINS_MIN) + " |",
+              "|---|" + "---|" * len(PATH_BINS_MIN)]  # fmt: skip
+    for label, _, trace in rows:
+        made, error = path_errors(trace, PATH_LEAD_S)
+        cells = []
+        for a, b in PATH_BINS_MIN:
+            chosen = error[(made >= a * 60.0) & (made < b * 60.0)]
+            cells.append(f"{chosen.mean():+.1f} K [{chosen[np.argmax(np.abs(chosen))]:+.1f}]" if chosen.size else "—")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if fits:
         lines += ["", "Calibrations (each excludes the run it is used on):", ""]
         for label, fit in fits.items():
@@ -206,6 +224,24 @@ def report(rows: list[tuple[str, str, JointTrace]], fits: dict, limit_c: float) 
                                for n, p in fit["parameters"].items())  # fmt: skip
             lines.append(f"- for {label}: fitted on {', '.join(fit['data'])} (rms {fit['rms_c']:.2f} K): {values}")
     return "\n".join(lines)
+
+
+def path_errors(trace: JointTrace, lead_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """For the last forecast of each window of readings: when it was made [s into the run] and where it put the
+    case `lead_s` on, minus the readings then (window means, linearly between windows; only within the run)."""
+    column = trace.lead_s.index(lead_s)
+    t = trace.time_s - trace.start_s
+    windows = np.split(np.arange(len(t)), np.flatnonzero(np.diff(t) > WINDOW_GAP_S) + 1)
+    centres = np.array([t[w].mean() for w in windows])
+    means = np.array([np.nanmean(trace.temperature_c[w]) for w in windows])
+    made, error = [], []
+    for window in windows:
+        last = window[-1]
+        if trace.status[last] != 0 or t[last] + lead_s > centres[-1]:
+            continue
+        made.append(t[last])
+        error.append(trace.lead_c[last, column] - np.interp(t[last] + lead_s, centres, means))
+    return np.array(made), np.array(error)
 
 
 def _judge(predicted: float, actual: float) -> tuple[str, str]:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -58,6 +58,9 @@ class JointTrace:
     limit_c: float
     actual_crossing_s: float
     """The first reading at or above the limit (inf: never in this episode)."""
+    lead_s: tuple[float, ...] = ()
+    lead_c: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """[rows, len(lead_s)] where the forecast of each row put the case `lead_s` seconds on [°C]."""
 
     @property
     def start_s(self) -> float:
@@ -185,6 +188,8 @@ def _trace(episode: int, label: str, joint: str, j: int, times: np.ndarray, epis
         steady_high_c=np.array([r.steady_high_c[j] for r in rows]),
         limit_c=limit,
         actual_crossing_s=float(times[reached[0]]) if reached.size else math.inf,
+        lead_s=rows[0].lead_s,
+        lead_c=np.array([r.lead_c[j] for r in rows]),
     )
 
 

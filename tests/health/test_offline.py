@@ -46,6 +46,17 @@ def test_the_actual_crossing_is_the_first_reading_at_the_limit(sweep_forecast):
     assert (trace.status[trace.time_s < 55.0] != 0).all()  # warming up for the first minute
 
 
+def test_each_row_keeps_where_its_forecast_put_the_case_five_and_fifteen_minutes_on(sweep_forecast):
+    # A regression guard, not a validation: the nominal variant's C_case was fitted to the 800 g run's heating.
+    (trace,) = [t for t in sweep_forecast.traces if t.label == "load_g=800"]
+    assert trace.lead_s == (300.0, 900.0) and trace.lead_c.shape == (len(trace.time_s), 2)
+    t = trace.time_s - trace.start_s
+    made = (trace.status == 0) & (t >= 600.0) & (t <= 1200.0)
+    read = np.isfinite(trace.temperature_c)
+    later = np.interp(t[made] + 300.0, t[read], trace.temperature_c[read])
+    assert np.abs(trace.lead_c[made, 0] - later).mean() < 1.0  # the readings step by 1 °C
+
+
 def test_a_log_without_current_cannot_be_forecast_and_says_why(sweep):
     frame = sweep.log.frame.copy()
     frame[[c for c in frame.columns if c.endswith(".current")]] = np.nan
