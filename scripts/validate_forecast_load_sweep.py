@@ -206,10 +206,10 @@ def report(rows: list[tuple[str, str, JointTrace]], fits: dict, limit_c: float) 
                 f"| {label} | {used} | {_minutes(actual)} | {minutes} min ({made / 60:.1f}) | {_minutes(predicted)} "
                 f"[{_minutes(low)}, {_minutes(high)}] | {error} | {verdict} |"
             )
-    lines += ["", f"Where each forecast put the temperature {PATH_LEAD_S / 60:g} minutes on, minus the readings then "
-              "(the mean of their ~10 s windows, interpolated between windows; readings are whole °C): mean [worst]:", "",
-              "| run | " + " | ".join(f"made {a}–{b} min" for a, b in PATH_BINS_MIN) + " |",
-              "|---|" + "---|" * len(PATH_BINS_MIN)]  # fmt: skip
+    title = (f"Where each forecast put the temperature {PATH_LEAD_S / 60:g} minutes on, minus the readings then "
+             "(the mean of their ~10 s windows, interpolated between windows; readings are whole °C): mean [worst]:")
+    header = "| run | " + " | ".join(f"made {a}–{b} min" for a, b in PATH_BINS_MIN) + " |"
+    lines += ["", title, "", header, "|---|" + "---|" * len(PATH_BINS_MIN)]
     for label, _, trace in rows:
         made, error = path_errors(trace, PATH_LEAD_S)
         cells = []

@@ -407,8 +407,8 @@ class ThermalForecaster:
 
     def _present_load(self) -> tuple[np.ndarray, np.ndarray]:
         """The present motor current squared [A²] per joint and its standard deviation: the current filter's
-        estimate at the filtered winding temperature (the last interval's measured load where the filter does
-        not track the joint: an idle servo)."""
+        estimate at the filtered winding temperature (the last reading's where the filter does not track the
+        joint: an idle servo, or one not read since a gap)."""
         present, log_sd = self.sensitivity.present(self._winding_estimate())
         tracked = np.isfinite(present)
         fallback = np.where(self._held_current_sq >= 0, self._held_current_sq, 0.0)
