@@ -317,7 +317,7 @@ class ThermalForecaster:
     def _interval_heat_current_sq(self) -> np.ndarray:
         """[n_joints] the mean i² [A²] that heated each joint over the interval: measured while a fresh reading
         covers it, the current filter's present current across the rest (one held reading would carry its
-        ±25 % scatter over the whole gap); the held reading where the filter does not track the joint."""
+        ~23 % scatter over the whole gap); the held reading where the filter does not track the joint."""
         interval = self._interval
         present, _ = self.sensitivity.present(self._winding_estimate())
         gap_sq = np.where(np.isfinite(present), present**2, np.nan)

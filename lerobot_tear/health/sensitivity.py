@@ -16,8 +16,8 @@ whose load keeps changing therefore keeps the prior for s; a steady hold that he
 remaining uncertainty widens the forecast's band (`lerobot_tear.health.forecaster`).
 
 The same filter is the forecast's estimate of the present current (`present`): exp(a + s·(T_w − T_ref)) with
-its uncertainty, rather than the last interval's reading. Present_Current scatters by ~±3 counts of ~20
-from one reading to the next (the load sweep's 800 g hold), so one reading's i² is ±25 % off; the filter
+its uncertainty, rather than the last interval's reading. Present_Current scatters by 2.8 counts (s.d.) of
+~24 from one reading to the next (the load sweep's 800 g hold), so one reading's i² is ~23 % off; the filter
 averages the readings of a steady load and follows a change of load at once (a jump).
 """
 

@@ -58,7 +58,7 @@ def test_a_current_register_reading_low_is_learnt_as_a_heat_gain():
 
 def test_a_log_of_ten_second_windows_a_minute_apart_with_scattered_current_is_not_misread_as_a_heat_gain():
     # The public load sweep's sampling: 1 Hz readings for 10 s of every minute, Present_Current scattered by
-    # 13 % (σ of ln i; ±3 counts of ~23) from one reading to the next, every joint with its own scatter. The
+    # 13 % (σ of ln i; the sweep's 800 g hold: 2.8 counts of ~24) from one reading to the next, every joint with its own scatter. The
     # heat between windows is the filtered current's, not one reading carried across the gap, so the heat gain
     # stays at the true 1 and the forecasts centre on the closed form.
     rng = np.random.default_rng(2)
