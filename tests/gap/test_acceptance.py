@@ -30,33 +30,21 @@ import pytest
 
 from lerobot_tear.cli.import_log import write_log
 from lerobot_tear.cli.main import main
-from lerobot_tear.gap.data import strip_metadata
 from lerobot_tear.telemetry.log import TelemetryLog, read_telemetry_log
 
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
 
 pytestmark = pytest.mark.slow
 
-SESSION = ("sim-record", "--scenario.type=identify", "--scenario.multisine_s=10", "--duration=75", "--seed=3")
 ANALYSIS = ("--supply_v=5", "--ambient_c=25", "--max_terms=2", "--bootstrap=100", "--progress=false")
 PERIOD_S = 1 / 30
 """sim-record's default 30 Hz."""
 
 
 @pytest.fixture(scope="module")
-def session(tmp_path_factory) -> Callable[[str], TelemetryLog]:
-    """The stripped session recorded with `--effects=spec` (each recorded once per module)."""
-    folder = tmp_path_factory.mktemp("acceptance")
-    recorded: dict[str, TelemetryLog] = {}
-
-    def record(spec: str) -> TelemetryLog:
-        if spec not in recorded:
-            path = folder / f"session{len(recorded)}.parquet"
-            assert main([*SESSION, *([f"--effects={spec}"] if spec else []), f"--out={path}"]) == 0
-            recorded[spec] = strip_metadata(read_telemetry_log(path))
-        return recorded[spec]
-
-    return record
+def session(identify_session) -> Callable[[str], TelemetryLog]:
+    """The stripped session recorded with `--effects=spec` (each recorded once per test run, `conftest.py`)."""
+    return lambda spec: read_telemetry_log(identify_session(spec))
 
 
 @pytest.fixture(scope="module")
@@ -65,12 +53,15 @@ def analysed(tmp_path_factory) -> Callable[..., dict]:
     folder = tmp_path_factory.mktemp("analyses")
     count = iter(range(1000))
 
-    def run(log: TelemetryLog, start: str = "") -> dict:
+    def run(log: TelemetryLog, start: str = "", candidates: str = "") -> dict:
+        """`candidates` restricts the effects tested where a test is about something else than naming from the
+        whole library (the alignment, two effects at once); the null and hidden-effect cases test every one."""
         k = next(count)
         path = folder / f"data{k}.parquet"
         write_log(log, path)
         out = folder / f"gap{k}"
         argv = ["gap", str(path), *ANALYSIS, f"--out={out}"] + ([f"--effects={start}"] if start else [])
+        argv += [f"--candidates={candidates}"] if candidates else []
         assert main(argv) == 0
         result = json.loads((out / "gap.json").read_text())
         assert result["noise_check"]["passed"], result["noise_check"]["message"]
@@ -115,28 +106,23 @@ HIDDEN = [
     pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
     pytest.param("+controller_gain,controller_gain:p_scale=0.5", "controller_gain", "controller_gain.p_scale", 0.5, "pos",
                  id="controller_gain"),  # fmt: skip
+    pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "sensor_bias", "sensor_bias.current_a", 0.03, "current",
+                 id="current_offset"),  # fmt: skip
 ]
 """(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
 
 NOT_TESTED_HERE = {
-    "copper_tempco": "75 s warms the servos by 1–2 °C (one or two 1 °C counts): R(T) changes by under 1 %; "
-                     "a loaded hold of 20 min or more (--scenario.type=hold --scenario.payload_kg=0.8) would",
-    "kt_derating": "as copper_tempco: the torque constant changes by 0.1 % per kelvin, and the session warms "
-                   "the servos by 1–2 °C; a 20 min loaded hold would",
-    "thermal_rc": "the case's time constant is about 15 min; a session of at least half of it, heating and "
-                  "cooling (a loaded hold, then rest), would",
-    "thermal_coupling": "the winding's 15 s time constant shows only in temperature steps of 1 °C, which 75 s "
-                        "barely makes; a loaded hold of several minutes would",
-    "ambient_drift": "a drift of 1 K/h moves the temperature by 0.02 °C in 75 s; a session of an hour would",
-    "thermal_friction": "the grease's temperature dependence needs a temperature span of 10 °C or more; a long "
-                        "motion session from cold would",
-    "payload": "sim-record hangs a payload only through the hold scenario; not yet run on the identify session",
+    "payload": "tried once, open: with --effects=+payload,payload:mass_kg=0.3 (on shoulder_lift) this 5 V session "
+               "overloads the arm (elbow_flex sags ~30°, protection acts) and the workflow named gear_efficiency "
+               "(external_coeff at its 0.9 bound), not payload; a static hold does not identify it (test_hold.py)",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
-    "backlash": "not yet run to completion on this session (the identify motion reverses load often)",
-    "sensor_bias": "the voltage offset is supply_sag's alias (test_hidden_effect); a current offset not yet run",
+    "backlash": "run once with +backlash,backlash:gap_deg=1.5, open: named alone (validation error −16 %, test "
+                "position NRMSE 0.0077 → 0.0052) but fitted 1.00° against 1.5°: the free-running refit searches "
+                "±0.15° around the screen's coarse grid point (0, 1, 2, 3°), where the cost is stepped",
 }
-"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason."""
+"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
+effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
 
 
 @pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel"), HIDDEN)
@@ -145,7 +131,7 @@ def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_te
 ):
     result = analysed(session(spec))
     assert named(result) == [effect]
-    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, controller gain 0.52
+    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, gain 0.52, offset 0.0304 A
     assert shrank(result, channel)
     assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
 
@@ -158,9 +144,14 @@ def test_an_effect_this_session_does_not_test(effect):
 # --- two effects at once ----------------------------------------------------------------------------------------
 
 
+TWO_EFFECTS_CANDIDATES = "controller_gain,latency,supply_sag,copper_tempco,sensor_bias"
+"""The two hidden effects and their near-aliases (`lerobot_tear.gap.candidates.PROFILES`)."""
+
+
 def test_two_hidden_effects_are_both_named(session, analysed):
-    """The controller-gain session analysed without supply sag: the position loop and the supply both differ."""
-    result = analysed(session("+controller_gain,controller_gain:p_scale=0.5"), "-supply_sag")
+    """The controller-gain session analysed without supply sag: the position loop and the supply both differ.
+    The candidates are the two and their near-aliases (each one alone is named from the whole library above)."""
+    result = analysed(session("+controller_gain,controller_gain:p_scale=0.5"), "-supply_sag", TWO_EFFECTS_CANDIDATES)
     assert sorted(named(result)) == ["controller_gain", "supply_sag"]
     assert value(result, "controller_gain.p_scale") == pytest.approx(0.5, rel=0.1)
     assert value(result, "supply_sag.r_ohm") == pytest.approx(0.15, rel=0.1)
@@ -168,6 +159,10 @@ def test_two_hidden_effects_are_both_named(session, analysed):
 
 
 # --- perturbations of the data itself ---------------------------------------------------------------------------
+
+ALIGNMENT_CANDIDATES = "latency,controller_gain,sensor_bias"
+"""What a delay or an encoder offset left in the data would be mistaken for: a transport delay, a changed
+position gain (its alias), a position-reading offset. The alignment tests are about what the alignment removes."""
 
 DELAY_ROWS = 3
 """A pure delay of 3 rows (0.1 s): every measured channel lags the goal."""
@@ -179,7 +174,7 @@ def test_a_pure_delay_in_the_data_is_found_by_the_alignment(session, analysed):
         frame[goals] = frame[goals].shift(-DELAY_ROWS)  # the goal of row i is what the arm answers at i + 3
         return frame.iloc[:-DELAY_ROWS]
 
-    result = analysed(with_frame(session(""), delay))
+    result = analysed(with_frame(session(""), delay), candidates=ALIGNMENT_CANDIDATES)
     found = result["delay"]
     assert found["significant"]
     assert found["delay_s"] == pytest.approx(DELAY_ROWS * PERIOD_S, abs=0.5 * PERIOD_S)
@@ -194,7 +189,7 @@ def test_an_encoder_offset_in_the_data_is_removed_by_the_alignment_not_named(ses
         frame["elbow_flex.pos"] = frame["elbow_flex.pos"] + ENCODER_OFFSET_DEG
         return frame
 
-    result = analysed(with_frame(session(""), offset))
+    result = analysed(with_frame(session(""), offset), candidates=ALIGNMENT_CANDIDATES)
     assert result["alignment"]["applied_deg"]["elbow_flex"] == pytest.approx(ENCODER_OFFSET_DEG, abs=0.2)
     assert set(result["alignment"]["applied_deg"]) == {"elbow_flex"}
     assert named(result) == []
