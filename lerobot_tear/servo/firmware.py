@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lerobot_tear.servo.kernel import advance_profile
 from lerobot_tear.servo.parameter import Component, Parameter
 
 
@@ -41,12 +42,8 @@ class Firmware(Component):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Move the profiled target [steps] toward `goal` with trapezoidal speed/acceleration limits.
 
-        Returns the new target and profile speed; `accel_cap` must be finite (large for "no limit").
+        Returns the new target and profile speed; `accel_cap` must be finite (large for "no limit"). The
+        formula is `lerobot_tear.servo.kernel.profile_step`, which the compiled servo step calls too.
         """
-        remaining = goal - target
-        wanted = np.copysign(np.minimum(speed_cap, np.sqrt(2.0 * accel_cap * np.abs(remaining))), remaining)
-        step = accel_cap * dt
-        velocity = velocity + np.minimum(step, np.maximum(-step, wanted - velocity))
-        moved = velocity * dt
-        arrived = np.abs(moved) >= np.abs(remaining)
-        return np.where(arrived, goal, target + moved), np.where(arrived, 0.0, velocity)
+        arrays = np.broadcast_arrays(target, velocity, goal, speed_cap, accel_cap)
+        return advance_profile(*(np.ascontiguousarray(a, dtype=float) for a in arrays), float(dt))

@@ -19,7 +19,6 @@ where the SO-101 MJCF puts each joint's zero.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -42,6 +41,15 @@ from lerobot_tear.servo.control_table import (
 from lerobot_tear.servo.effect import HOOKS, Effect
 from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.servo.firmware import Firmware
+from lerobot_tear.servo.kernel import (
+    ENCODER_ZERO,
+    STEPS_PER_RAD,
+    encoder_reading,
+    loop_demand,
+    motor_current,
+    supply_arrays,
+    torque_slope,
+)
 from lerobot_tear.servo.motor import DcMotor
 from lerobot_tear.servo.parameter import Component, model_version
 from lerobot_tear.servo.registers import RegisterFile
@@ -53,9 +61,6 @@ from lerobot_tear.so101 import JOINTS
 if TYPE_CHECKING:
     from lerobot_tear.servo.effects.mechanical import ArmKinematics
 
-STEPS_PER_RAD = STEPS_PER_REV / (2.0 * math.pi)
-ENCODER_ZERO = 2048
-"""Encoder step of joint angle 0 (before Homing_Offset)."""
 MOVING_SPEED_STEPS_S = 20
 """Speed above which the Moving register reads 1 (estimate)."""
 THERMAL_INTERVAL_S = 0.01
@@ -530,15 +535,14 @@ class ServoBank:
             self.goal_written = np.zeros(shape, dtype=bool)
             self.goal_written_any = False
             self._fresh_targets = True
-            self._supply_terms = np.zeros((self.n_envs, 2, shape[1] + 1))
-            """Per arm, what the supply adds up each step: [idle current, each servo's sensed current] and
-            [0, each servo's d²/R]: both sums in one reduction."""
-            self._supply_terms[:, 0, 0] = shape[1] * self._idle_current
+            self._idle_total_a = float(shape[1] * self._idle_current)
+            """The supply current of one arm's boards at rest [A]."""
             self.v_bus = self._source_v.copy()
             self.supply_current_a = np.full((self.n_envs, 1), shape[1] * self._idle_current)
             self.supply_conductance = np.zeros((self.n_envs, 1))
             self._rngs = [np.random.default_rng(s) for s in self._seeds]
-            self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
+            self._heat_j = np.zeros((3, *shape))
+            self._thermal_span = 0.0
             self.friction_w = np.zeros(shape)
             self.motor_torque_nm = np.zeros(shape)
             self.viscous_nm_s_per_rad = np.zeros(shape)
@@ -657,7 +661,7 @@ class ServoBank:
         for effect in hooks["position_gain"]:
             kp = effect.position_gain(kp, self)
         # P on the error, D on the error's rate of change (the profiled target's speed minus the joint's)
-        raw = (kp * error + config.kd * self.profile_speed) / STEPS_PER_RAD - config.kd * qd
+        raw = loop_demand(kp, error, config.kd, self.profile_speed, qd)
         for effect in hooks["demand"]:
             raw = effect.demand(raw, self)
         limit = config.duty_limit
@@ -689,8 +693,8 @@ class ServoBank:
             duty = limited
             if np.count_nonzero(cut):
                 slope_duty = np.where(cut, 0.0, slope_duty)
-        current = (duty * v_bus - emf) / resistance
-        slope = self._kt_per_ohm * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
+        current = motor_current(duty, v_bus, emf, resistance)
+        slope = torque_slope(self._kt_per_ohm, slope_duty, v_bus, self.back_emf_constant if hooks["back_emf"] else 0.0)
         if not config.all_driving:
             current = np.where(config.closed, current, 0.0)
             slope = np.where(config.closed, np.where(config.driving, slope, self._kt_per_ohm * self.back_emf_constant), 0.0)
@@ -700,11 +704,10 @@ class ServoBank:
                 torque = effect.transmit(torque, self)
             slope = np.where(torque == 0.0, 0.0, slope)  # e.g. inside a backlash gap nothing reaches the joint
         self.duty, self.motor_current_a, self.motor_torque_nm = duty, current, torque
-        terms = self._supply_terms
-        self.sensed_current_a = terms[:, 0, 1:] = duty * current
-        np.divide(duty * duty, resistance, out=terms[:, 1, 1:])
-        totals = np.add.reduce(terms, axis=2)  # in servo order, as the supply adds them
-        self.supply_current_a, self.supply_conductance = totals[:, :1], totals[:, 1:]  # dI/dV at this duty
+        self.sensed_current_a = sensed = duty * current
+        self.supply_current_a, self.supply_conductance = supply_arrays(  # dI/dV at this duty
+            self._idle_total_a, sensed, np.broadcast_to(duty, self.shape), np.broadcast_to(resistance, self.shape)
+        )
 
         # friction: viscous first, then the budget (gear_efficiency reads the torque the motor makes and the
         # no-load losses); grease follows the case temperature of the last thermal update
@@ -719,15 +722,17 @@ class ServoBank:
 
         # heat: the network advances at the thermal rate, with the mean heat of the steps since
         joule_w, idle_w = current * current * resistance, v_bus * self._idle_current
-        self._joule_j += joule_w * dt
-        self._idle_j += idle_w * dt
-        self._friction_j += friction_w * dt
+        heat_j = self._heat_j  # [joule, idle, friction] energy since the last thermal update [J]
+        heat_j[0] += joule_w * dt
+        heat_j[1] += idle_w * dt
+        heat_j[2] += friction_w * dt
         self._thermal_span += dt
         if self._thermal_span >= self.thermal_interval_s - 1e-9:
             span = self._thermal_span
-            self.friction_w = self._friction_j / span
-            self._advance_heat(Heat(self._joule_j / span, self._idle_j / span), span)
-            self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
+            self.friction_w = heat_j[2] / span
+            self._advance_heat(Heat(heat_j[0] / span, heat_j[1] / span), span)
+            heat_j[:] = 0.0
+            self._thermal_span = 0.0
         elif self._check_overheat:
             self._unload_protected()
         if hooks["limit_duty"] and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
@@ -766,7 +771,7 @@ class ServoBank:
 
     def encoder(self) -> np.ndarray:
         """Where each encoder reads its joint now [steps, unrounded, before Homing_Offset], through the hooks."""
-        encoder = ENCODER_ZERO + self.q * STEPS_PER_RAD
+        encoder = encoder_reading(self.q)
         for effect in self._hooks["encoder"]:
             encoder = effect.encoder(encoder, self)
         return encoder

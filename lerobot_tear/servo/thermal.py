@@ -23,6 +23,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.signal
 
+from lerobot_tear.servo.kernel import thermal_euler_flat
+
 if TYPE_CHECKING:
     from lerobot_tear.servo.model import ServoModel
 
@@ -70,20 +72,19 @@ class ThermalNetwork:
     # --- the physics step -------------------------------------------------------------------------------------
     def euler_step(
         self, t_winding_c: Array, t_case_c: Array, heat: Heat, ambient_c: Array, dt: float
-    ) -> tuple[Array, Array]:
-        """Winding and case temperatures [°C] after `dt` seconds with the given heat inputs."""
-        if self.coupled:
-            flow_to_case = (t_winding_c - t_case_c) / self.r_winding_case_k_per_w
-            t_winding_c = t_winding_c + dt * (heat.winding_w - flow_to_case) / self.c_winding_j_per_k
-            case_input = flow_to_case + heat.case_w
-        else:
-            case_input = heat.winding_w + heat.case_w
-        if self.cooled:
-            to_ambient = (t_case_c - ambient_c) / self.r_case_ambient_k_per_w
-            t_case_c = t_case_c + dt * (case_input - to_ambient) / self.c_case_j_per_k
-        if not self.coupled:
-            t_winding_c = t_case_c
-        return t_winding_c, t_case_c
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Winding and case temperatures [°C] after `dt` seconds with the given heat inputs (arrays broadcast;
+        the formula is `lerobot_tear.servo.kernel.thermal_euler`, which the compiled servo step calls too)."""
+        absent = 1.0  # an element the network lacks: its value is never used
+        values = np.broadcast_arrays(
+            t_winding_c, t_case_c, heat.winding_w, heat.case_w, ambient_c,
+            *(absent if v is None else v for v in (self.c_winding_j_per_k, self.r_winding_case_k_per_w,
+                                                   self.c_case_j_per_k, self.r_case_ambient_k_per_w)),
+        )  # fmt: skip
+        shape = values[0].shape
+        flat = [np.ascontiguousarray(v, dtype=float).reshape(-1) for v in values]
+        winding, case = thermal_euler_flat(*flat[:5], float(dt), self.coupled, self.cooled, *flat[5:])
+        return winding.reshape(shape), case.reshape(shape)
 
     # --- linear algebra -----------------------------------------------------------------------------------------
     def matrices(self, n_servos: int, winding_heat_per_k: Array = 0.0) -> tuple[np.ndarray, np.ndarray]:

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lerobot_tear.servo.effect import REFERENCE_TEMPERATURE_C, Effect
+from lerobot_tear.servo.kernel import kernel
 from lerobot_tear.servo.parameter import Parameter
 
 if TYPE_CHECKING:
@@ -19,6 +20,40 @@ if TYPE_CHECKING:
 
 MIN_SUPPLY_V = 1e-6
 """A supply that sagged to nothing: the current limit's arithmetic stays finite (no current flows anyway)."""
+
+
+@kernel(3)
+def back_emf_voltage(emf: float, ke: float, motor_speed: float) -> float:
+    """Back-EMF [V] added to `emf`: ke·ω."""
+    return emf + ke * motor_speed
+
+
+@kernel(3)
+def copper_resistance(r_ohm: float, alpha_per_k: float, winding_c: float) -> float:
+    """Winding resistance [Ω] at `winding_c`: R·(1 + α·(T − 25 °C))."""
+    return r_ohm * (1.0 + alpha_per_k * (winding_c - REFERENCE_TEMPERATURE_C))
+
+
+@kernel(3)
+def flux_derated(k: float, beta_per_k: float, winding_c: float) -> float:
+    """A flux-proportional motor constant (kt or ke) at `winding_c`: k·(1 + β·(T − 25 °C))."""
+    return k * (1.0 + beta_per_k * (winding_c - REFERENCE_TEMPERATURE_C))
+
+
+@kernel(5)
+def current_limited_duty(duty: float, v_bus: float, emf: float, resistance: float, limit_a: float) -> float:
+    """Duty after the current limit: within the roots of V·d² − e·d − R·I_max = 0 (sensed current d·i ≤ I_max)."""
+    v = np.maximum(v_bus, MIN_SUPPLY_V)
+    root = np.sqrt(emf * emf + 4.0 * v * resistance * limit_a)
+    two_v = 2.0 * v
+    return np.minimum((emf + root) / two_v, np.maximum((emf - root) / two_v, duty))
+
+
+@kernel(5)
+def sagged_bus_voltage(v_source: float, r_ohm: float, supply_current_a: float, conductance: float, v_bus: float) -> float:
+    """Bus voltage [V] behind the supply's resistance: the last step's current taken at the new voltage
+    through the conductance dI/dV."""
+    return (v_source - r_ohm * (supply_current_a - conductance * v_bus)) / (1.0 + r_ohm * conductance)
 
 
 @Effect.register_subclass("back_emf")
@@ -32,7 +67,7 @@ class BackEmf(Effect):
     channels = ("velocity", "load", "current")
 
     def back_emf(self, emf: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return emf + bank.back_emf_constant * bank.motor_speed
+        return back_emf_voltage(emf, bank.back_emf_constant, bank.motor_speed)
 
 
 @Effect.register_subclass("copper_tempco")
@@ -48,7 +83,7 @@ class CopperTempco(Effect):
     )
 
     def resistance(self, r_ohm: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return r_ohm * (1.0 + self.alpha_per_k * (bank.winding_c - REFERENCE_TEMPERATURE_C))
+        return copper_resistance(r_ohm, self.alpha_per_k, bank.winding_c)
 
 
 @Effect.register_subclass("kt_derating")
@@ -69,10 +104,10 @@ class KtDerating(Effect):
     )
 
     def torque_constant(self, kt: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return kt * (1.0 + self.beta_per_k * (bank.winding_c - REFERENCE_TEMPERATURE_C))
+        return flux_derated(kt, self.beta_per_k, bank.winding_c)
 
     def back_emf_constant(self, ke: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return ke * (1.0 + self.beta_per_k * (bank.winding_c - REFERENCE_TEMPERATURE_C))  # the same flux
+        return flux_derated(ke, self.beta_per_k, bank.winding_c)  # the same flux
 
 
 @Effect.register_subclass("current_limit")
@@ -87,10 +122,7 @@ class CurrentLimit(Effect):
     channels = ("current", "load", "position", "status")
 
     def limit_duty(self, duty: np.ndarray, bank: ServoBank) -> np.ndarray:
-        v, emf = np.maximum(bank.v_bus, MIN_SUPPLY_V), bank.emf
-        root = np.sqrt(emf * emf + 4.0 * v * bank.resistance * bank.config.current_limit_a)
-        two_v = 2.0 * v
-        return np.minimum((emf + root) / two_v, np.maximum((emf - root) / two_v, duty))
+        return current_limited_duty(duty, bank.v_bus, bank.emf, bank.resistance, bank.config.current_limit_a)
 
 
 @Effect.register_subclass("supply_sag")
@@ -117,6 +149,5 @@ class SupplySag(Effect):
     def bus_voltage(self, v_bus: np.ndarray, bank: ServoBank) -> np.ndarray:
         conductance = bank.supply_conductance
         if isinstance(conductance, (float, int)) and conductance == 0.0:  # a probe outside a running bank
-            return v_bus - self.r_ohm * bank.supply_current_a
-        r = self.r_ohm
-        return (v_bus - r * (bank.supply_current_a - conductance * bank.v_bus)) / (1.0 + r * conductance)
+            return sagged_bus_voltage(v_bus, self.r_ohm, bank.supply_current_a, 0.0, 0.0)
+        return sagged_bus_voltage(v_bus, self.r_ohm, bank.supply_current_a, conductance, bank.v_bus)

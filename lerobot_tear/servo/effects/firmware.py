@@ -6,16 +6,62 @@ the nominal firmware in `lerobot_tear.servo.firmware`; these are the parts that 
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lerobot_tear.servo.control_table import StatusBit
 from lerobot_tear.servo.effect import Effect
+from lerobot_tear.servo.kernel import jit, kernel
 from lerobot_tear.servo.parameter import Parameter
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.model import ServoBank
+
+
+@kernel(5)
+def dead_zone_duty(duty: float, error_steps: float, ccw_dead_zone: float, cw_dead_zone: float, min_duty: float) -> float:
+    """Duty through the dead band: 0 within the CW/CCW dead zone of the target (error > 0 is counter-clockwise),
+    at least Minimum_Startup_Force outside it."""
+    if error_steps <= ccw_dead_zone and error_steps >= -cw_dead_zone:
+        return 0.0
+    return math.copysign(np.maximum(np.abs(duty), min_duty), duty)
+
+
+@jit
+def overload_step(
+    timer_s: float, tripped: bool, demand: float, overload_duty: float, overload_time_s: float, armed: bool,
+    protective_duty: float, limit: float, dt: float,
+) -> tuple[float, bool, float]:  # fmt: skip
+    """One servo's overload protection over `dt`: the time spent over the threshold (a drop below restarts
+    it), the latch, and the output limit (Protective_Torque while tripped)."""
+    timer_s = (timer_s + dt) * (1.0 if np.abs(demand) > overload_duty else 0.0)
+    tripped = (tripped or timer_s >= overload_time_s) and armed
+    return timer_s, tripped, (np.minimum(limit, protective_duty) if tripped else limit)
+
+
+@jit
+def overload_arrays(
+    timer_s: np.ndarray, tripped: np.ndarray, demand: np.ndarray, overload_duty: np.ndarray,
+    overload_time_s: np.ndarray, armed: np.ndarray, protective_duty: np.ndarray, limit: np.ndarray, dt: float,
+) -> np.ndarray:  # fmt: skip
+    """`overload_step` for every servo ([n_envs, n_servos]; `timer_s` and `tripped` updated in place): the
+    output limits."""
+    limited = np.empty_like(limit)
+    for e in range(limit.shape[0]):
+        for s in range(limit.shape[1]):
+            timer_s[e, s], tripped[e, s], limited[e, s] = overload_step(
+                timer_s[e, s], tripped[e, s], demand[e, s], overload_duty[e, s], overload_time_s[e, s],
+                armed[e, s], protective_duty[e, s], limit[e, s], dt,
+            )  # fmt: skip
+    return limited
+
+
+@kernel(2)
+def scaled_gain(kp: float, p_scale: float) -> float:
+    """The position gain the firmware applies: the register's times `p_scale`."""
+    return kp * p_scale
 
 
 @Effect.register_subclass("dead_zone")
@@ -29,9 +75,8 @@ class DeadZone(Effect):
 
     def demand(self, duty: np.ndarray, bank: ServoBank) -> np.ndarray:
         # error > 0 is counter-clockwise (CCW_Dead_Zone), error < 0 clockwise (CW_Dead_Zone)
-        config, error = bank.config, bank.error_steps
-        inside = (error <= config.ccw_dead_zone) & (error >= -config.cw_dead_zone)
-        return np.where(inside, 0.0, np.copysign(np.maximum(np.abs(duty), config.min_duty), duty))
+        config = bank.config
+        return dead_zone_duty(duty, bank.error_steps, config.ccw_dead_zone, config.cw_dead_zone, config.min_duty)
 
 
 @Effect.register_subclass("overload_protection")
@@ -59,15 +104,12 @@ class OverloadProtection(Effect):
 
     def output_limit(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
         config, state = bank.config, bank.state(self)
-        timer = state.timer_s
-        over = np.abs(bank.demand) > config.overload_duty
-        np.multiply(np.add(timer, bank.dt, out=timer), over, out=timer)  # time spent over the threshold
-        tripped = state.tripped
-        np.logical_or(tripped, timer >= config.overload_time_s, out=tripped)
-        np.logical_and(tripped, config.overload_armed, out=tripped)
-        if not np.count_nonzero(tripped):
-            return limit
-        return np.where(tripped, np.minimum(limit, config.protective_duty), limit)
+        full = np.broadcast_to(limit, bank.shape)
+        limited = overload_arrays(
+            state.timer_s, state.tripped, bank.demand, config.overload_duty, config.overload_time_s,
+            config.overload_armed, config.protective_duty, full, float(bank.dt),
+        )  # fmt: skip
+        return limited if np.count_nonzero(state.tripped) else limit
 
     def status(self, bits: np.ndarray, bank: ServoBank) -> np.ndarray:
         return bits | np.where(bank.state(self).tripped, StatusBit.OVERLOAD, 0)
@@ -136,4 +178,4 @@ class ControllerGain(Effect):
     )
 
     def position_gain(self, kp: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return kp * self.p_scale
+        return scaled_gain(kp, self.p_scale)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from lerobot_tear.servo.effect import REFERENCE_TEMPERATURE_C, Effect
+from lerobot_tear.servo.kernel import kernel
 from lerobot_tear.servo.parameter import Parameter
 from lerobot_tear.so101 import PITCH_JOINTS
 
@@ -15,6 +17,29 @@ if TYPE_CHECKING:
     from lerobot_tear.servo.model import ServoBank
 
 GRAVITY_M_S2 = 9.81
+
+
+@kernel(2)
+def added_friction(value: float, extra: float) -> float:
+    """A friction (or damping) term added to the budget so far: constant Coulomb or viscous friction."""
+    return value + extra
+
+
+@kernel(7)
+def gear_mesh_friction(
+    limit: float, motor_torque: float, viscous: float, qd: float, motor_coeff: float, external_coeff: float, load: float
+) -> float:  # fmt: skip
+    """BAM's load-dependent friction budget on top of the no-load losses `limit` + `viscous`·|ω|: the mesh loss
+    K_m·τ_t of the transmitted motor torque and K_e·τ_e of the external torque (see `GearEfficiency`)."""
+    no_load = limit + viscous * np.abs(qd)
+    transmitted = math.copysign(np.maximum(np.abs(motor_torque) - no_load, 0.0), motor_torque)
+    return limit + np.abs(motor_coeff * transmitted + external_coeff * load)
+
+
+@kernel(3)
+def grease_scaled(value: float, beta_per_k: float, case_c: float) -> float:
+    """A friction term as the grease thins: scaled by max(0, 1 + β·(T_case − 25 °C))."""
+    return value * np.maximum(0.0, 1.0 + beta_per_k * (case_c - REFERENCE_TEMPERATURE_C))
 
 
 @Effect.register_subclass("coulomb_friction")
@@ -29,7 +54,7 @@ class CoulombFriction(Effect):
     base_nm = Parameter(0.052, 0.0, 0.5, "N·m", "Rhoban/bam m1.json friction_base (STS3215 7.4 V)", "unloaded friction")
 
     def friction(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return limit + self.base_nm
+        return added_friction(limit, self.base_nm)
 
 
 @Effect.register_subclass("gear_efficiency")
@@ -81,12 +106,10 @@ class GearEfficiency(Effect):
         return (1.0 - self.external_coeff) / (1.0 + self.motor_coeff)
 
     def friction(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
-        motor = bank.motor_torque_nm
-        no_load = limit + bank.viscous_nm_s_per_rad * np.abs(bank.qd)
-        transmitted = np.copysign(np.maximum(np.abs(motor) - no_load, 0.0), motor)
-        if isinstance(self.external_coeff, float) and self.external_coeff == 0.0:  # a parameter: float or array
-            return limit + self.motor_coeff * np.abs(transmitted)
-        return limit + np.abs(self.motor_coeff * transmitted + self.external_coeff * bank.load_nm)
+        return gear_mesh_friction(
+            limit, bank.motor_torque_nm, bank.viscous_nm_s_per_rad, bank.qd, self.motor_coeff, self.external_coeff,
+            bank.load_nm,
+        )  # fmt: skip
 
 
 @Effect.register_subclass("viscous_friction")
@@ -99,7 +122,7 @@ class ViscousFriction(Effect):
     )
 
     def damping(self, b: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return b + self.b_nm_s_per_rad
+        return added_friction(b, self.b_nm_s_per_rad)
 
 
 @Effect.register_subclass("thermal_friction")
@@ -112,14 +135,11 @@ class ThermalFriction(Effect):
         -0.004, -0.02, 0.02, "1/K", "estimate: grease viscosity falls a few %/K (no STS3215 data)", "friction tempco"
     )
 
-    def _factor(self, bank: ServoBank) -> np.ndarray:
-        return np.maximum(0.0, 1.0 + self.beta_per_k * (bank.case_c - REFERENCE_TEMPERATURE_C))
-
     def friction(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return limit * self._factor(bank)
+        return grease_scaled(limit, self.beta_per_k, bank.case_c)
 
     def damping(self, b: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return b * self._factor(bank)
+        return grease_scaled(b, self.beta_per_k, bank.case_c)
 
 
 @Effect.register_subclass("backlash")

@@ -8,10 +8,17 @@ import numpy as np
 
 from lerobot_tear.servo.control_table import STEPS_PER_REV
 from lerobot_tear.servo.effect import Effect
+from lerobot_tear.servo.kernel import kernel
 from lerobot_tear.servo.parameter import Parameter
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.model import Readings, ServoBank
+
+
+@kernel(2)
+def biased_encoder(steps: float, position_deg: float) -> float:
+    """The encoder reading [steps] shifted by a constant offset [deg]."""
+    return steps + position_deg * STEPS_PER_REV / 360.0
 
 
 @Effect.register_subclass("sensor_bias")
@@ -26,7 +33,7 @@ class SensorBias(Effect):
     temperature_c = Parameter(0.0, -10.0, 10.0, "°C", "user setting", "temperature reading offset")
 
     def encoder(self, steps: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return steps + self.position_deg * STEPS_PER_REV / 360.0
+        return biased_encoder(steps, self.position_deg)
 
     def sensed(self, readings: Readings, bank: ServoBank) -> Readings:
         return readings.offset(

@@ -12,11 +12,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lerobot_tear.servo.effect import Effect
+from lerobot_tear.servo.kernel import kernel
 from lerobot_tear.servo.parameter import Parameter
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.model import ServoBank
     from lerobot_tear.servo.thermal import Heat, ThermalNetwork
+
+
+@kernel(3)
+def drifted_ambient(ambient_c: float, rate_k_per_h: float, time_s: float) -> float:
+    """The room's temperature [°C] after `time_s` of a constant drift."""
+    return ambient_c + rate_k_per_h * time_s / 3600.0
 
 
 @Effect.register_subclass("thermal_rc")
@@ -66,6 +73,12 @@ class ThermalCoupling(Effect):
         return network.with_winding(self.c_winding_j_per_k, self.r_winding_case_k_per_w)
 
 
+@kernel(2)
+def added_friction_heat(case_w: float, friction_w: float) -> float:
+    """Heat [W] into the case node with the gear train's friction loss."""
+    return case_w + friction_w
+
+
 @Effect.register_subclass("friction_heat")
 class FrictionHeat(Effect):
     """The gear train's friction losses heat the case: the friction budget and viscous loss times the joint speed.
@@ -77,7 +90,7 @@ class FrictionHeat(Effect):
     channels = ("temperature",)
 
     def heat(self, heat: Heat, bank: ServoBank) -> Heat:
-        return replace(heat, case_w=heat.case_w + bank.friction_w)
+        return replace(heat, case_w=added_friction_heat(heat.case_w, bank.friction_w))
 
 
 @Effect.register_subclass("ambient_drift")
@@ -91,4 +104,4 @@ class AmbientDrift(Effect):
     )
 
     def ambient(self, ambient_c: np.ndarray, bank: ServoBank) -> np.ndarray:
-        return ambient_c + self.rate_k_per_h * bank.time_s / 3600.0
+        return drifted_ambient(ambient_c, self.rate_k_per_h, bank.time_s)
