@@ -19,6 +19,7 @@ where the SO-101 MJCF puts each joint's zero.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -26,6 +27,24 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from lerobot_tear.servo.compiled import (
+    F_CURRENT_LIMIT,
+    N_OUTPUTS,
+    O_CURRENT,
+    O_DAMPING,
+    O_DEMAND,
+    O_DUTY,
+    O_EMF,
+    O_ERROR,
+    O_FRICTION,
+    O_SENSED,
+    O_SLOPE,
+    O_TORQUE,
+    CompiledStep,
+    compiled_step,
+    config_rows,
+    python_step_reason,
+)
 from lerobot_tear.servo.control_table import (
     BY_NAME,
     CURRENT_LSB_A,
@@ -60,6 +79,8 @@ from lerobot_tear.so101 import JOINTS
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.effects.mechanical import ArmKinematics
+
+logger = logging.getLogger(__name__)
 
 MOVING_SPEED_STEPS_S = 20
 """Speed above which the Moving register reads 1 (estimate)."""
@@ -342,6 +363,14 @@ SAMPLED_HIGH = np.array([np.inf, 32767, 1000, 255, 255, 32767, np.inf, np.inf, n
 bits)."""
 
 
+def _state_array(value: Any, shape: tuple[int, int]) -> np.ndarray:
+    """`value` as the compiled step reads and writes it: a writable C-contiguous float [n_envs, n_servos] array
+    (itself when it is one already)."""
+    if type(value) is np.ndarray and value.shape == shape and value.dtype == np.float64 and value.flags.c_contiguous and value.flags.writeable:
+        return value
+    return np.array(np.broadcast_to(value, shape), dtype=float)
+
+
 def _full(value: Any, shape: tuple[int, int]) -> np.ndarray:
     """`value` as a [n_envs, n_servos] array; one shared by every arm stays a broadcast view (stride 0 over arms)."""
     if isinstance(value, np.ndarray) and value.shape == shape:
@@ -466,6 +495,10 @@ class ServoBank:
         self.joint_stamp: Callable[[], float] | None = None
         """The stamp `joint_state` would return now, without reading the joints (optional: with it, a sample at an
         instant already sampled costs one call)."""
+        self.compiled = True
+        """Step with the compiled step when every enabled effect has kernels (`lerobot_tear.servo.compiled`); False
+        forces the Python step (the same numbers, to the bit, ~10x slower). Call `refresh()` after changing it."""
+        self._python_step_reason: str | None = None
         self.refresh()
         self.reset()
 
@@ -496,6 +529,11 @@ class ServoBank:
         self._version = model_version()
         self._network = self.model.thermal_network()
         self._idle_current = self.model.motor.idle_current_a
+        reason = python_step_reason(self) if self.compiled else "compiled=False"
+        if reason is not None and reason != self._python_step_reason:
+            logger.debug("servo bank %s: the Python step runs (%s)", self.shape, reason)
+        self._python_step_reason = reason
+        self._compiled = CompiledStep(self) if reason is None else None
         if hasattr(self, "winding_c"):
             self._update_motor_constants()
 
@@ -542,6 +580,8 @@ class ServoBank:
             self.supply_conductance = np.zeros((self.n_envs, 1))
             self._rngs = [np.random.default_rng(s) for s in self._seeds]
             self._heat_j = np.zeros((3, *shape))
+            self._rows_of: LoopConfig | None = None
+            self._no_overload = SimpleNamespace(timer_s=np.zeros(shape), tripped=np.zeros(shape, dtype=bool))
             self._thermal_span = 0.0
             self.friction_w = np.zeros(shape)
             self.motor_torque_nm = np.zeros(shape)
@@ -625,8 +665,62 @@ class ServoBank:
 
     def step(self, dt: float, q: np.ndarray, qd: np.ndarray, load_nm: np.ndarray) -> ServoDrive:
         """Advance every servo by `dt` given each joint's angle, speed and the static load torque on it
-        (all [n_envs, n_servos]); returns what the servos apply to the joints."""
+        (all [n_envs, n_servos]); returns what the servos apply to the joints.
+
+        Runs the compiled step when every enabled effect has kernels, else composes the hooks in Python
+        (`python_step`): the same hook points in the same order, the same numbers."""
         self.sync()
+        if self._compiled is None:
+            return self.python_step(dt, q, qd, load_nm)
+        config, shape = self.config, self.shape
+        self.dt, self.q, self.qd, self.load_nm = dt, q, qd, load_nm
+        q, qd, load = (_state_array(x, shape) for x in (q, qd, load_nm))
+        if self._rows_of is not config:
+            self._config_rows, self._rows_of = config_rows(config), config
+        constants = self._constants
+        if constants is None:
+            constants = self._constants = np.empty((4, *shape))
+            constants[:] = self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm
+            self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm = constants
+        compiled = self._compiled
+        overload = self.state(compiled.overload) if compiled.overload is not None else self._no_overload
+        out, supply = np.empty((N_OUTPUTS, *shape)), np.empty((3, shape[0], 1))
+        for name in ("target_steps", "profile_speed", "winding_c", "case_c", "friction_w"):
+            setattr(self, name, _state_array(getattr(self, name), shape))
+        thermal = compiled_step(
+            float(dt), self.time_s, self._thermal_span, self.thermal_interval_s, self._fresh_targets,
+            config.all_driving, compiled.flags, compiled.params, self._config_rows, config.torque_mode,
+            config.goal_steps, q, qd, load, self.target_steps, self.profile_speed, self.winding_c, self.case_c,
+            self.overcurrent_s, overload.timer_s, overload.tripped, constants, self._heat_j, self.friction_w,
+            self._source_v, self._ambient_c, self._idle_total_a, self.v_bus, self.supply_current_a,
+            self.supply_conductance, out, supply,
+        )  # fmt: skip
+        self._fresh_targets = False
+        self.v_bus, self.supply_current_a, self.supply_conductance = supply
+        self.duty, self.motor_current_a, self.sensed_current_a = out[O_DUTY], out[O_CURRENT], out[O_SENSED]
+        self.motor_torque_nm, self.viscous_nm_s_per_rad = out[O_TORQUE], out[O_DAMPING]
+        self.error_steps, self.demand, self.emf, self.motor_speed = out[O_ERROR], out[O_DEMAND], out[O_EMF], qd
+        self._thermal_span = 0.0 if thermal else self._thermal_span + dt
+        self._protect(thermal, compiled.flags[F_CURRENT_LIMIT])
+        self.time_s += dt
+        return ServoDrive(out[O_TORQUE], out[O_FRICTION], out[O_DAMPING], out[O_SLOPE])
+
+    def _protect(self, thermal_update: bool, current_limited: bool) -> None:
+        """After a step: the protections (`_unload_protected`) where that step's physics calls for them, and
+        the goal-write flags cleared."""
+        config = self.config
+        if thermal_update or self._check_overheat:
+            self._unload_protected()
+        if current_limited and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
+            self._unload_protected()
+        if self.goal_written_any:
+            self.goal_written[:] = False
+            self.goal_written_any = False
+        self._stepped = True
+
+    def python_step(self, dt: float, q: np.ndarray, qd: np.ndarray, load_nm: np.ndarray) -> ServoDrive:
+        """`step` composed of the enabled effects' Python hooks (any effect set; `step` uses it when an effect
+        has no kernel)."""
         hooks, config = self._hooks, self.config
         self.dt, self.q, self.qd, self.load_nm = dt, q, qd, load_nm
         goal = config.goal_steps
@@ -727,22 +821,15 @@ class ServoBank:
         heat_j[1] += idle_w * dt
         heat_j[2] += friction_w * dt
         self._thermal_span += dt
-        if self._thermal_span >= self.thermal_interval_s - 1e-9:
+        thermal = self._thermal_span >= self.thermal_interval_s - 1e-9
+        if thermal:
             span = self._thermal_span
             self.friction_w = heat_j[2] / span
             self._advance_heat(Heat(heat_j[0] / span, heat_j[1] / span), span)
             heat_j[:] = 0.0
             self._thermal_span = 0.0
-        elif self._check_overheat:
-            self._unload_protected()
-        if hooks["limit_duty"] and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
-            self._unload_protected()
-
-        if self.goal_written_any:
-            self.goal_written[:] = False
-            self.goal_written_any = False
+        self._protect(thermal, bool(hooks["limit_duty"]))
         self.time_s += dt
-        self._stepped = True
         return ServoDrive(torque, _full(friction, self.shape), _full(damping, self.shape), _full(slope, self.shape))
 
     def _advance_heat(self, heat: Heat, span: float) -> None:
@@ -755,7 +842,6 @@ class ServoBank:
             heat = effect.heat(heat, self)
         self.winding_c, self.case_c = self._network.euler_step(self.winding_c, self.case_c, heat, ambient, span)
         self._update_motor_constants()
-        self._unload_protected()
 
     def _update_motor_constants(self) -> None:
         motor = self.model.motor
@@ -768,6 +854,7 @@ class ServoBank:
             ke = effect.back_emf_constant(ke, self)
         self.resistance, self.torque_constant, self.back_emf_constant = resistance, kt, ke
         self._kt_per_ohm = kt / resistance
+        self._constants: np.ndarray | None = None  # the compiled step's copy [R, kt, ke, kt/R], rebuilt on use
 
     def encoder(self) -> np.ndarray:
         """Where each encoder reads its joint now [steps, unrounded, before Homing_Offset], through the hooks."""
