@@ -59,6 +59,9 @@ seconds = float(sys.argv[1])
 twin = So101Twin(TwinConfig())
 scenario = MixScenario()
 scenario.configure(twin.effects)
+if sys.argv[2] == "python":  # this implementation's Python step (the compiled step switched off)
+    twin.servos.compiled = False
+    twin.servos.refresh()
 try:  # the baseline's driver steps the twin inside read()
     driver = TwinArmDriver(twin, control_dt=1.0 / 30)
     tick = lambda: None
@@ -80,10 +83,12 @@ print(json.dumps({"factor": twin.time / wall, "us_per_step": wall / (twin.time /
 """
 
 
-def run_single(code_root: Path, seconds: float) -> dict[str, float]:
-    """One twin at 30 Hz on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
+def run_single(code_root: Path, seconds: float, step: str = "default") -> dict[str, float]:
+    """One twin at 30 Hz on one core, in a subprocess importing `lerobot_tear` from `code_root` (`step="python"`:
+    with the servo bank's compiled step switched off)."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    out = subprocess.run([sys.executable, "-c", SINGLE_TWIN, str(seconds)], env=env, check=True, capture_output=True, text=True)
+    args = [sys.executable, "-c", SINGLE_TWIN, str(seconds), step]
+    out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -92,14 +97,14 @@ import json, os, sys
 os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 sys.path.insert(0, sys.argv[3])
 from bench_twin import batch_factor
-print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]))))
+print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]), python_step=sys.argv[4] == "python")))
 """
 
 
-def run_batch(code_root: Path, n_envs: int, seconds: float) -> dict[str, float]:
+def run_batch(code_root: Path, n_envs: int, seconds: float, step: str = "default") -> dict[str, float]:
     """`batch_factor` on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    args = [sys.executable, "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent)]
+    args = [sys.executable, "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent), step]
     out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -126,8 +131,9 @@ def mujoco_alone(seconds: float) -> float:
     return seconds / (time.process_time() - start)
 
 
-def batch_factor(n_envs: int, seconds: float) -> dict[str, float]:
-    """`n_envs` twins stepped together at 30 Hz, each with its own goals and telemetry every tick."""
+def batch_factor(n_envs: int, seconds: float, *, python_step: bool = False) -> dict[str, float]:
+    """`n_envs` twins stepped together at 30 Hz, each with its own goals and telemetry every tick
+    (`python_step`: with the servo bank's compiled step switched off)."""
     from lerobot_tear.drivers.twin import lerobot_configuration
     from lerobot_tear.sim.scenarios import MixScenario
     from lerobot_tear.sim.twin import So101Twin, TwinConfig
@@ -136,6 +142,9 @@ def batch_factor(n_envs: int, seconds: float) -> dict[str, float]:
     twin = So101Twin(TwinConfig(), n_envs=n_envs)
     MixScenario().configure(twin.effects)
     bank = twin.servos
+    if python_step:
+        bank.compiled = False
+        bank.refresh()
     for env in range(n_envs):
         for joint, registers in zip(JOINTS, bank.tables_of(env)):
             registers.set_many(lerobot_configuration(joint))
@@ -259,7 +268,9 @@ def main() -> None:
     parser.add_argument("--replay-hours", type=float, default=1.0)
     parser.add_argument("--baseline", default=BASELINE, help="git commit of the baseline implementation, or 'none'")
     parser.add_argument("--before", default=None, help="git commit of a second reference (single twin and batch)")
+    parser.add_argument("--skip", default="", help="parts to leave out, comma-separated: replay, bus")
     args = parser.parse_args()
+    skip = {part.strip() for part in args.skip.split(",") if part.strip()}
     print(f"Machine load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (figures are provisional "
           "unless the machine was otherwise idle)\n")
 
@@ -275,6 +286,8 @@ def main() -> None:
             before_batch = run_batch(before_root, args.batch, args.sim_seconds / 4)
         single = run_single(REPO, args.sim_seconds)
         batch = run_batch(REPO, args.batch, args.sim_seconds / 4)
+        python_single = run_single(REPO, args.sim_seconds, "python")
+        python_batch = run_batch(REPO, args.batch, args.sim_seconds / 4, "python")
         all_cores = os.sched_getaffinity(0)
         os.sched_setaffinity(0, {min(all_cores)})  # one core for the in-process measurement
         alone = mujoco_alone(args.sim_seconds)
@@ -288,6 +301,8 @@ def main() -> None:
               f"| twin: MuJoCo + six STS3215 models + arm driver | {single['factor']:.1f} | {single['us_per_step']:.0f} | – |")  # fmt: skip
         if baseline:
             print(f"| baseline ({args.baseline}): scalar per-servo model | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        print(f"| this implementation with the Python step (`compiled = False`) | {python_single['factor']:.1f} | "
+              f"{python_single['us_per_step']:.0f} | compiled {single['factor'] / python_single['factor']:.2f}× faster |")
         if before:
             print(f"| before ({args.before}) | {before['factor']:.1f} | {before['us_per_step']:.0f} | "
                   f"this one {single['factor'] / before['factor']:.2f}× faster |")
@@ -301,11 +316,15 @@ def main() -> None:
               f"{batch['us_per_env_step']:.0f} | {ratio} |")
         if baseline:
             print(f"| baseline: {args.batch} single twins one after another | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        print(f"| the same with the Python step (`compiled = False`) | {python_batch['aggregate_factor']:.1f} | "
+              f"{python_batch['us_per_env_step']:.0f} | compiled {batch['aggregate_factor'] / python_batch['aggregate_factor']:.2f}× faster |")
         if before_batch:
             print(f"| before ({args.before}): {args.batch} environments | {before_batch['aggregate_factor']:.1f} | "
                   f"{before_batch['us_per_env_step']:.0f} | this one {batch['aggregate_factor'] / before_batch['aggregate_factor']:.2f}× faster |")
         print()
 
+        if "replay" in skip:
+            return
         replay = replay_times(hour_log(folder, args.replay_hours))
         hour_s = replay["hours"] * 3600
         print(f"## Replay of {replay['hours']:.2f} h of {CONTROL_HZ} Hz six-joint telemetry ({replay['rows']} rows)\n")
@@ -317,6 +336,8 @@ def main() -> None:
             print(f"| baseline: simulate the hour once with one scalar twin (extrapolated) | {hour_s / baseline['factor']:.0f} | – |")
         print()
 
+    if "bus" in skip:
+        return
     print(f"## Bus cost per control tick (positions + telemetry of 6 servos, {args.ticks} ticks)\n")
     print("| read | transactions | wire bytes | wire time at 1 Mbaud [ms] | host time on the pty [ms, median] |")
     print("|---|---:|---:|---:|---:|")

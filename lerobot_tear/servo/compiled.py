@@ -19,40 +19,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from lerobot_tear.servo.effects.electrical import (
-    BackEmf,
-    CopperTempco,
-    CurrentLimit,
-    KtDerating,
-    SupplySag,
-    back_emf_voltage,
-    copper_resistance,
-    current_limited_duty,
-    flux_derated,
-    sagged_bus_voltage,
-)
-from lerobot_tear.servo.effects.firmware import ControllerGain, DeadZone, OverloadProtection, dead_zone_duty, overload_step, scaled_gain
-from lerobot_tear.servo.effects.mechanical import (
-    CoulombFriction,
-    GearEfficiency,
-    ThermalFriction,
-    ViscousFriction,
-    added_friction,
-    gear_mesh_friction,
-    grease_scaled,
-)
-from lerobot_tear.servo.effects.sensing import SensorBias, biased_encoder
-from lerobot_tear.servo.effects.thermal import AmbientDrift, FrictionHeat, added_friction_heat, drifted_ambient
-from lerobot_tear.servo.kernel import (
-    encoder_reading,
-    jit,
-    loop_demand,
-    motor_current,
-    profile_step,
-    supply_totals,
-    thermal_euler,
-    torque_slope,
-)
+from lerobot_tear.servo import kernel
+from lerobot_tear.servo.effects import electrical, firmware, mechanical, sensing, thermal
+from lerobot_tear.servo.effects.electrical import BackEmf, CopperTempco, CurrentLimit, KtDerating, SupplySag
+from lerobot_tear.servo.effects.firmware import ControllerGain, DeadZone, OverloadProtection, overload_step
+from lerobot_tear.servo.effects.mechanical import CoulombFriction, GearEfficiency, ThermalFriction, ViscousFriction
+from lerobot_tear.servo.effects.sensing import SensorBias
+from lerobot_tear.servo.effects.thermal import AmbientDrift, FrictionHeat
+from lerobot_tear.servo.kernel import compiled_kernel, jit, profile_step, supply_totals, thermal_euler
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.effect import Effect
@@ -64,6 +38,22 @@ STEP_HOOKS = frozenset({
     "back_emf_constant",
 })  # fmt: skip
 """Hook points the physics step calls (the others run in Python whichever step runs)."""
+
+# The kernels the compiled step calls: the same functions the Python hooks call, as numba sees them.
+encoder_reading, loop_demand = compiled_kernel(kernel.encoder_reading), compiled_kernel(kernel.loop_demand)
+motor_current, torque_slope = compiled_kernel(kernel.motor_current), compiled_kernel(kernel.torque_slope)
+back_emf_voltage = compiled_kernel(electrical.back_emf_voltage)
+copper_resistance = compiled_kernel(electrical.copper_resistance)
+flux_derated = compiled_kernel(electrical.flux_derated)
+current_limited_duty = compiled_kernel(electrical.current_limited_duty)
+sagged_bus_voltage = compiled_kernel(electrical.sagged_bus_voltage)
+dead_zone_duty, scaled_gain = compiled_kernel(firmware.dead_zone_duty), compiled_kernel(firmware.scaled_gain)
+added_friction = compiled_kernel(mechanical.added_friction)
+gear_mesh_friction = compiled_kernel(mechanical.gear_mesh_friction)
+grease_scaled = compiled_kernel(mechanical.grease_scaled)
+biased_encoder = compiled_kernel(sensing.biased_encoder)
+added_friction_heat = compiled_kernel(thermal.added_friction_heat)
+drifted_ambient = compiled_kernel(thermal.drifted_ambient)
 
 # Parameter rows of `CompiledStep.params` ([N_PARAMS, n_envs, n_servos]).
 (P_SUPPLY_R, P_COPPER_ALPHA, P_KT_BETA, P_DRIFT_RATE, P_VISCOUS_B, P_COULOMB, P_GREASE_BETA, P_MESH_MOTOR,

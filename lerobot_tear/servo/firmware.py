@@ -5,14 +5,12 @@ firmware maximum, acceleration Acceleration × 100 step/s²), and drives PWM dut
 and its rate of change: duty = k_p·P·e + k_d·D·de/dt, limited by Torque_Limit. The D term acts on the
 error, so it damps the joint's motion relative to the profiled target and costs nothing while the joint
 tracks it. Switchable parts of the loop (dead band,
-overload protection, latency, gain mismatch) are effects in `lerobot_tear.servo.effects.firmware`.
+overload protection, latency, gain mismatch) are effects in `lerobot_tear.servo.effects.firmware`. The loop's
+formulas are kernels (`lerobot_tear.servo.kernel`: `profile_step`, `loop_demand`).
 """
 
 from __future__ import annotations
 
-import numpy as np
-
-from lerobot_tear.servo.kernel import advance_profile
 from lerobot_tear.servo.parameter import Component, Parameter
 
 
@@ -35,15 +33,3 @@ class Firmware(Component):
         3400.0, 100.0, 10000.0, "step/s",
         "Feetech: Goal_Velocity 0 = maximum ≈ 3400 step/s; BAM uses 5.215 rad/s", "speed cap", free=False,
     )  # fmt: skip
-
-    @staticmethod
-    def advance_profile(
-        target: np.ndarray, velocity: np.ndarray, goal: np.ndarray, speed_cap: np.ndarray, accel_cap: np.ndarray, dt: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Move the profiled target [steps] toward `goal` with trapezoidal speed/acceleration limits.
-
-        Returns the new target and profile speed; `accel_cap` must be finite (large for "no limit"). The
-        formula is `lerobot_tear.servo.kernel.profile_step`, which the compiled servo step calls too.
-        """
-        arrays = np.broadcast_arrays(target, velocity, goal, speed_cap, accel_cap)
-        return advance_profile(*(np.ascontiguousarray(a, dtype=float) for a in arrays), float(dt))

@@ -2,7 +2,7 @@
 
 A *kernel* is a scalar function of float arguments compiled by numba as a NumPy ufunc (`@kernel`): a Python
 hook calls it on `[n_envs, n_servos]` arrays (it broadcasts like any ufunc), and the compiled servo step
-(`lerobot_tear.servo.compiled`) calls the very same function on one servo's floats. So every effect's physics
+(`lerobot_tear.servo.compiled`) calls the very same machine code on one servo's floats (`compiled_kernel`). So every effect's physics
 and every formula of the firmware, motor and thermal core exists once, and both ways of stepping the model
 compute it with the same operations in the same order (numba compiles without fast-math, so no reassociation
 or fused multiply-adds: the two agree to the bit). Kernels of the same formula with more than one result are
@@ -27,17 +27,30 @@ ENCODER_ZERO = 2048
 """Encoder step of joint angle 0 (before Homing_Offset)."""
 
 
+_COMPILED: dict[np.ufunc, numba.np.ufunc.dufunc.DUFunc] = {}
+"""Each kernel's numba object, by the NumPy ufunc `kernel` returns (`compiled_kernel`)."""
+
+
 def kernel(n_args: int) -> Callable[[Callable[..., float]], np.ufunc]:
-    """Compile a scalar float function of `n_args` arguments as a ufunc (float64 in, float64 out) that the
-    compiled step can call too."""
+    """Compile a scalar float function of `n_args` arguments as a NumPy ufunc (float64 in, float64 out); the
+    compiled step calls the same machine code through `compiled_kernel`."""
     signature = f"float64({', '.join(['float64'] * n_args)})"
 
     def compile_kernel(function: Callable[..., float]) -> np.ufunc:
         compiled = numba.vectorize([signature], nopython=True, cache=True)(function)
-        compiled.__doc__ = function.__doc__
-        return compiled
+        ufunc = compiled.ufunc  # the bare ufunc: no numba dispatch on each call from Python (~2 µs less)
+        _COMPILED[ufunc] = compiled
+        return ufunc
 
     return compile_kernel
+
+
+def compiled_kernel(ufunc: np.ufunc) -> numba.np.ufunc.dufunc.DUFunc:
+    """The numba object of a `@kernel` ufunc, which compiled code (`@jit` functions) can call on floats."""
+    try:
+        return _COMPILED[ufunc]
+    except KeyError:
+        raise TypeError(f"{ufunc!r} is not a @kernel function") from None
 
 
 jit = numba.njit(cache=True, nogil=True)

@@ -62,6 +62,7 @@ from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.servo.firmware import Firmware
 from lerobot_tear.servo.kernel import (
     ENCODER_ZERO,
+    advance_profile,
     STEPS_PER_RAD,
     encoder_reading,
     loop_demand,
@@ -680,13 +681,12 @@ class ServoBank:
         constants = self._constants
         if constants is None:
             constants = self._constants = np.empty((4, *shape))
-            constants[:] = self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm
+            for row, value in enumerate((self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm)):
+                constants[row] = value
             self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm = constants
         compiled = self._compiled
         overload = self.state(compiled.overload) if compiled.overload is not None else self._no_overload
         out, supply = np.empty((N_OUTPUTS, *shape)), np.empty((3, shape[0], 1))
-        for name in ("target_steps", "profile_speed", "winding_c", "case_c", "friction_w"):
-            setattr(self, name, _state_array(getattr(self, name), shape))
         thermal = compiled_step(
             float(dt), self.time_s, self._thermal_span, self.thermal_interval_s, self._fresh_targets,
             config.all_driving, compiled.flags, compiled.params, self._config_rows, config.torque_mode,
@@ -744,7 +744,7 @@ class ServoBank:
         if hooks["goal"]:
             moving &= ~np.isnan(goal)
         if np.count_nonzero(moving):
-            advanced, speed = self.model.firmware.advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, dt)
+            advanced, speed = advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, float(dt))
             if hooks["goal"]:  # a goal not yet due (NaN) leaves its servo's profile where it is
                 advanced, speed = np.where(moving, advanced, target), np.where(moving, speed, self.profile_speed)
             # (otherwise every goal is finite, and the profile leaves a servo at rest on its goal as it is)
@@ -800,7 +800,7 @@ class ServoBank:
         self.duty, self.motor_current_a, self.motor_torque_nm = duty, current, torque
         self.sensed_current_a = sensed = duty * current
         self.supply_current_a, self.supply_conductance = supply_arrays(  # dI/dV at this duty
-            self._idle_total_a, sensed, np.broadcast_to(duty, self.shape), np.broadcast_to(resistance, self.shape)
+            self._idle_total_a, sensed, _full(duty, self.shape), _full(resistance, self.shape)
         )
 
         # friction: viscous first, then the budget (gear_efficiency reads the torque the motor makes and the

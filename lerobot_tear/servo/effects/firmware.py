@@ -104,7 +104,7 @@ class OverloadProtection(Effect):
 
     def output_limit(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
         config, state = bank.config, bank.state(self)
-        full = np.broadcast_to(limit, bank.shape)
+        full = limit if isinstance(limit, np.ndarray) and limit.shape == bank.shape else np.broadcast_to(limit, bank.shape)
         limited = overload_arrays(
             state.timer_s, state.tripped, bank.demand, config.overload_duty, config.overload_time_s,
             config.overload_armed, config.protective_duty, full, float(bank.dt),
