@@ -5,7 +5,8 @@
     python benchmarks/bench_twin.py --baseline=none        # skip the baseline implementation
     python benchmarks/bench_twin.py --before=9e18fac       # also the batched model before the speed work
 
-Speeds are ratios against a baseline in the same run: the servo model as it was at `--baseline` (default the
+Speeds are ratios against a baseline in the same run (each implementation first steps a throwaway twin, so
+numba's one-time compile or cache load is not timed): the servo model as it was at `--baseline` (default the
 last commit of the scalar, per-servo implementation), exported from git into a temporary folder and run in a
 subprocess on the same scenario. `--before` adds a second reference (e.g. the batched model before a speed
 change), measured the same way for the single twin and the batch.
@@ -56,12 +57,13 @@ from lerobot_tear.sim.scenarios import MixScenario
 from lerobot_tear.sim.scenarios.script import Script
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
 seconds = float(sys.argv[1])
-twin = So101Twin(TwinConfig())
-scenario = MixScenario()
-scenario.configure(twin.effects)
-if sys.argv[2] == "python":  # this implementation's Python step (the compiled step switched off)
-    twin.servos.compiled = False
-    twin.servos.refresh()
+for twin in (So101Twin(TwinConfig()), So101Twin(TwinConfig())):  # the first only warms up numba's compiled code
+    scenario = MixScenario()
+    scenario.configure(twin.effects)
+    if sys.argv[2] == "python":  # this implementation's Python step (the compiled step switched off)
+        twin.servos.compiled = False
+        twin.servos.refresh()
+    twin.step(10)
 try:  # the baseline's driver steps the twin inside read()
     driver = TwinArmDriver(twin, control_dt=1.0 / 30)
     tick = lambda: None
@@ -139,12 +141,13 @@ def batch_factor(n_envs: int, seconds: float, *, python_step: bool = False) -> d
     from lerobot_tear.sim.twin import So101Twin, TwinConfig
     from lerobot_tear.so101 import JOINTS
 
-    twin = So101Twin(TwinConfig(), n_envs=n_envs)
-    MixScenario().configure(twin.effects)
-    bank = twin.servos
-    if python_step:
-        bank.compiled = False
-        bank.refresh()
+    for twin in (So101Twin(TwinConfig(), n_envs=n_envs), So101Twin(TwinConfig(), n_envs=n_envs)):  # the first warms up
+        MixScenario().configure(twin.effects)
+        bank = twin.servos
+        if python_step:
+            bank.compiled = False
+            bank.refresh()
+        twin.step(10)
     for env in range(n_envs):
         for joint, registers in zip(JOINTS, bank.tables_of(env)):
             registers.set_many(lerobot_configuration(joint))

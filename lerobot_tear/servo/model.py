@@ -947,16 +947,16 @@ class ServoBank:
 
     def _physical(self) -> np.ndarray:
         """Servos whose state is still physical: finite, the bus between 0 V and well above its source, the
-        windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation."""
-        with np.errstate(invalid="ignore"):
-            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
-            return (
-                (np.abs(self.winding_c) < 1000.0) & bus
-                & (np.abs(self.case_c) < 1000.0)
-                & (np.abs(self.motor_current_a) < 1000.0)
-                & np.isfinite(self.q)
-                & np.isfinite(self.qd)
-            )
+        windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation (NaN compares
+        False, without a warning)."""
+        bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
+        return (
+            (np.abs(self.winding_c) < 1000.0) & bus
+            & (np.abs(self.case_c) < 1000.0)
+            & (np.abs(self.motor_current_a) < 1000.0)
+            & np.isfinite(self.q)
+            & np.isfinite(self.qd)
+        )
 
     def _diverged(self, finite: np.ndarray) -> None:
         envs = sorted({int(e) for e in np.nonzero(~finite)[0]})
