@@ -35,6 +35,7 @@ import sys
 import tarfile
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
@@ -271,6 +272,7 @@ def main() -> None:
     parser.add_argument("--replay-hours", type=float, default=1.0)
     parser.add_argument("--baseline", default=BASELINE, help="git commit of the baseline implementation, or 'none'")
     parser.add_argument("--before", default=None, help="git commit of a second reference (single twin and batch)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each measurement, interleaved; the fastest is kept")
     parser.add_argument("--skip", default="", help="parts to leave out, comma-separated: replay, bus")
     args = parser.parse_args()
     skip = {part.strip() for part in args.skip.split(",") if part.strip()}
@@ -279,18 +281,29 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        baseline = None
-        if args.baseline != "none":
-            baseline = run_single(export_baseline(args.baseline, folder), args.sim_seconds)
-        before = before_batch = None
-        if args.before:
-            before_root = export_baseline(args.before, folder)
-            before = run_single(before_root, args.sim_seconds)
-            before_batch = run_batch(before_root, args.batch, args.sim_seconds / 4)
-        single = run_single(REPO, args.sim_seconds)
-        batch = run_batch(REPO, args.batch, args.sim_seconds / 4)
-        python_single = run_single(REPO, args.sim_seconds, "python")
-        python_batch = run_batch(REPO, args.batch, args.sim_seconds / 4, "python")
+        # Every measurement is repeated `--repeat` times, the implementations interleaved, and the fastest run of
+        # each kept: on a shared machine the least disturbed run is the closest to the implementation's own cost.
+        runs: dict[str, list[dict[str, float]]] = {}
+
+        def measure(name: str, run: Callable[[], dict[str, float]]) -> None:
+            runs.setdefault(name, []).append(run())
+
+        baseline_root = export_baseline(args.baseline, folder) if args.baseline != "none" else None
+        before_root = export_baseline(args.before, folder) if args.before else None
+        quarter = args.sim_seconds / 4
+        for _ in range(args.repeat):
+            if baseline_root:
+                measure("baseline", lambda: run_single(baseline_root, args.sim_seconds))
+            if before_root:
+                measure("before", lambda: run_single(before_root, args.sim_seconds))
+                measure("before_batch", lambda: run_batch(before_root, args.batch, quarter))
+            measure("single", lambda: run_single(REPO, args.sim_seconds))
+            measure("batch", lambda: run_batch(REPO, args.batch, quarter))
+            measure("python_single", lambda: run_single(REPO, args.sim_seconds, "python"))
+            measure("python_batch", lambda: run_batch(REPO, args.batch, quarter, "python"))
+        best = {name: max(results, key=lambda r: r.get("factor", r.get("aggregate_factor"))) for name, results in runs.items()}
+        baseline, before, before_batch = best.get("baseline"), best.get("before"), best.get("before_batch")
+        single, batch, python_single, python_batch = best["single"], best["batch"], best["python_single"], best["python_batch"]
         all_cores = os.sched_getaffinity(0)
         os.sched_setaffinity(0, {min(all_cores)})  # one core for the in-process measurement
         alone = mujoco_alone(args.sim_seconds)

@@ -23,7 +23,12 @@ from lerobot_tear.servo import kernel
 from lerobot_tear.servo.effects import electrical, firmware, mechanical, sensing, thermal
 from lerobot_tear.servo.effects.electrical import BackEmf, CopperTempco, CurrentLimit, KtDerating, SupplySag
 from lerobot_tear.servo.effects.firmware import ControllerGain, DeadZone, OverloadProtection, overload_step
-from lerobot_tear.servo.effects.mechanical import CoulombFriction, GearEfficiency, ThermalFriction, ViscousFriction
+from lerobot_tear.servo.effects.mechanical import (
+    CoulombFriction,
+    GearEfficiency,
+    ThermalFriction,
+    ViscousFriction,
+)
 from lerobot_tear.servo.effects.sensing import SensorBias
 from lerobot_tear.servo.effects.thermal import AmbientDrift, FrictionHeat
 from lerobot_tear.servo.kernel import compiled_kernel, jit, profile_step, supply_totals, thermal_euler

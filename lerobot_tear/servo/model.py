@@ -11,7 +11,8 @@ limits, protections) and the encoder reading into a PWM duty; the motor turns du
 speed into current and torque; the gear train transmits it with friction (and, when on, backlash); the
 losses heat the winding and case; the protections watch load, current and temperature. Effects enter at
 the hook points of `lerobot_tear.servo.effect.HOOKS`. On demand the sensors sample this state into the
-Present_* registers, quantised like the real ones.
+Present_* registers, quantised like the real ones. The step is compiled (`lerobot_tear.servo.compiled`) when
+every enabled effect has kernels, and composed of the effects' Python hooks otherwise, with the same numbers.
 
 Units are SI at the output shaft. Joint angle 0 rad is encoder step 2048 (the middle of a turn), which is
 where the SO-101 MJCF puts each joint's zero.
