@@ -31,7 +31,7 @@ from lerobot_tear.servo.effects.mechanical import (
 )
 from lerobot_tear.servo.effects.sensing import SensorBias
 from lerobot_tear.servo.effects.thermal import AmbientDrift, FrictionHeat
-from lerobot_tear.servo.kernel import compiled_kernel, jit, profile_step, supply_totals, thermal_euler
+from lerobot_tear.servo.kernel import jit, profile_step, supply_totals, thermal_euler
 
 if TYPE_CHECKING:
     from lerobot_tear.servo.effect import Effect
@@ -44,21 +44,21 @@ STEP_HOOKS = frozenset({
 })  # fmt: skip
 """Hook points the physics step calls (the others run in Python whichever step runs)."""
 
-# The kernels the compiled step calls: the same functions the Python hooks call, as numba sees them.
-encoder_reading, loop_demand = compiled_kernel(kernel.encoder_reading), compiled_kernel(kernel.loop_demand)
-motor_current, torque_slope = compiled_kernel(kernel.motor_current), compiled_kernel(kernel.torque_slope)
-back_emf_voltage = compiled_kernel(electrical.back_emf_voltage)
-copper_resistance = compiled_kernel(electrical.copper_resistance)
-flux_derated = compiled_kernel(electrical.flux_derated)
-current_limited_duty = compiled_kernel(electrical.current_limited_duty)
-sagged_bus_voltage = compiled_kernel(electrical.sagged_bus_voltage)
-dead_zone_duty, scaled_gain = compiled_kernel(firmware.dead_zone_duty), compiled_kernel(firmware.scaled_gain)
-added_friction = compiled_kernel(mechanical.added_friction)
-gear_mesh_friction = compiled_kernel(mechanical.gear_mesh_friction)
-grease_scaled = compiled_kernel(mechanical.grease_scaled)
-biased_encoder = compiled_kernel(sensing.biased_encoder)
-added_friction_heat = compiled_kernel(thermal.added_friction_heat)
-drifted_ambient = compiled_kernel(thermal.drifted_ambient)
+# The kernels the compiled step calls: the numba functions of the kernels the Python hooks call.
+encoder_reading, loop_demand = kernel.encoder_reading.scalar, kernel.loop_demand.scalar
+motor_current, torque_slope = kernel.motor_current.scalar, kernel.torque_slope.scalar
+back_emf_voltage = electrical.back_emf_voltage.scalar
+copper_resistance = electrical.copper_resistance.scalar
+flux_derated = electrical.flux_derated.scalar
+current_limited_duty = electrical.current_limited_duty.scalar
+sagged_bus_voltage = electrical.sagged_bus_voltage.scalar
+dead_zone_duty, scaled_gain = firmware.dead_zone_duty.scalar, firmware.scaled_gain.scalar
+added_friction = mechanical.added_friction.scalar
+gear_mesh_friction = mechanical.gear_mesh_friction.scalar
+grease_scaled = mechanical.grease_scaled.scalar
+biased_encoder = sensing.biased_encoder.scalar
+added_friction_heat = thermal.added_friction_heat.scalar
+drifted_ambient = thermal.drifted_ambient.scalar
 
 # Parameter rows of `CompiledStep.params` ([N_PARAMS, n_envs, n_servos]).
 (P_SUPPLY_R, P_COPPER_ALPHA, P_KT_BETA, P_DRIFT_RATE, P_VISCOUS_B, P_COULOMB, P_GREASE_BETA, P_MESH_MOTOR,

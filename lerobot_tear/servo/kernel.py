@@ -1,8 +1,9 @@
 """Compiled physics kernels: each formula of the servo model written once, for arrays and for the compiled step.
 
-A *kernel* is a scalar function of float arguments compiled by numba as a NumPy ufunc (`@kernel`): a Python
+A *kernel* is a scalar function of float arguments that numba compiles as a NumPy ufunc (`@kernel`): a Python
 hook calls it on `[n_envs, n_servos]` arrays (it broadcasts like any ufunc), and the compiled servo step
-(`lerobot_tear.servo.compiled`) calls the very same machine code on one servo's floats (`compiled_kernel`). So every effect's physics
+(`lerobot_tear.servo.compiled`) calls the same function, compiled from the same source, on one servo's floats
+(`Kernel.scalar`). So every effect's physics
 and every formula of the firmware, motor and thermal core exists once, and both ways of stepping the model
 compute it with the same operations in the same order (numba compiles without fast-math, so no reassociation
 or fused multiply-adds: the two agree to the bit). Kernels of the same formula with more than one result are
@@ -14,6 +15,7 @@ after a change pays numba's compile time.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -27,34 +29,36 @@ ENCODER_ZERO = 2048
 """Encoder step of joint angle 0 (before Homing_Offset)."""
 
 
-_COMPILED: dict[np.ufunc, numba.np.ufunc.dufunc.DUFunc] = {}
-"""Each kernel's numba object, by the NumPy ufunc `kernel` returns (`compiled_kernel`)."""
-
-
-def kernel(n_args: int) -> Callable[[Callable[..., float]], np.ufunc]:
-    """Compile a scalar float function of `n_args` arguments as a NumPy ufunc (float64 in, float64 out); the
-    compiled step calls the same machine code through `compiled_kernel`."""
-    signature = f"float64({', '.join(['float64'] * n_args)})"
-
-    def compile_kernel(function: Callable[..., float]) -> np.ufunc:
-        compiled = numba.vectorize([signature], nopython=True, cache=True)(function)
-        ufunc = compiled.ufunc  # the bare ufunc: no numba dispatch on each call from Python (~2 µs less)
-        _COMPILED[ufunc] = compiled
-        return ufunc
-
-    return compile_kernel
-
-
-def compiled_kernel(ufunc: np.ufunc) -> numba.np.ufunc.dufunc.DUFunc:
-    """The numba object of a `@kernel` ufunc, which compiled code (`@jit` functions) can call on floats."""
-    try:
-        return _COMPILED[ufunc]
-    except KeyError:
-        raise TypeError(f"{ufunc!r} is not a @kernel function") from None
-
-
 jit = numba.njit(cache=True, nogil=True)
-"""How the non-ufunc kernels and the compiled step are compiled (no fast-math: results equal to the bit)."""
+"""How kernels and the compiled step are compiled (no fast-math: results equal to the bit)."""
+
+
+class Kernel:
+    """A scalar physics formula of float arguments, compiled twice from its one source: `scalar`, a numba
+    function the compiled step calls, and, on the first call from Python, a NumPy ufunc that applies it to
+    arrays (broadcasting like any ufunc). Built lazily: a process that never calls it from Python never pays
+    for the ufunc."""
+
+    def __init__(self, function: Callable[..., float], n_args: int) -> None:
+        self.scalar = jit(function)
+        self._function, self._signature = function, f"float64({', '.join(['float64'] * n_args)})"
+        self._ufunc: np.ufunc | None = None
+        functools.update_wrapper(self, function)
+
+    def __call__(self, *args: float | np.ndarray) -> float | np.ndarray:
+        ufunc = self._ufunc
+        if ufunc is None:  # the bare ufunc: no numba dispatch on each call (~2 µs less than numba's DUFunc)
+            ufunc = self._ufunc = numba.vectorize([self._signature], nopython=True, cache=True)(self._function).ufunc
+        return ufunc(*args)
+
+
+def kernel(n_args: int) -> Callable[[Callable[..., float]], Kernel]:
+    """Decorator: a scalar float function of `n_args` arguments as a `Kernel`."""
+
+    def make_kernel(function: Callable[..., float]) -> Kernel:
+        return Kernel(function, n_args)
+
+    return make_kernel
 
 
 # --- the firmware's position loop ----------------------------------------------------------------------------

@@ -63,8 +63,8 @@ from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.servo.firmware import Firmware
 from lerobot_tear.servo.kernel import (
     ENCODER_ZERO,
-    advance_profile,
     STEPS_PER_RAD,
+    advance_profile,
     encoder_reading,
     loop_demand,
     motor_current,
