@@ -5,8 +5,8 @@
     python benchmarks/bench_twin.py --baseline=none        # skip the baseline implementation
     python benchmarks/bench_twin.py --before=9e18fac       # also the batched model before the speed work
 
-Speeds are ratios against a baseline in the same run (each implementation first steps a throwaway twin, so
-numba's one-time compile or cache load is not timed): the servo model as it was at `--baseline` (default the
+Speeds are ratios against a baseline in the same run (each implementation first drives a throwaway twin the
+same way, so numba's one-time compile or cache load is not timed): the servo model as it was at `--baseline` (default the
 last commit of the scalar, per-servo implementation), exported from git into a temporary folder and run in a
 subprocess on the same scenario. `--before` adds a second reference (e.g. the batched model before a speed
 change), measured the same way for the single twin and the batch.
@@ -57,40 +57,44 @@ from lerobot_tear.drivers.twin import TwinArmDriver
 from lerobot_tear.sim.scenarios import MixScenario
 from lerobot_tear.sim.scenarios.script import Script
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
-seconds = float(sys.argv[1])
-for twin in (So101Twin(TwinConfig()), So101Twin(TwinConfig())):  # the first only warms up numba's compiled code
+
+def drive(seconds):
+    twin = So101Twin(TwinConfig())
     scenario = MixScenario()
     scenario.configure(twin.effects)
     if sys.argv[2] == "python":  # this implementation's Python step (the compiled step switched off)
         twin.servos.compiled = False
         twin.servos.refresh()
-    twin.step(10)
-try:  # the baseline's driver steps the twin inside read()
-    driver = TwinArmDriver(twin, control_dt=1.0 / 30)
-    tick = lambda: None
-except TypeError:  # today the control loop's clock does
-    from lerobot_tear.control.clock import LockstepClock
-    driver = TwinArmDriver(twin)
-    clock = LockstepClock(twin, 1.0 / 30)
-    clock.start()
-    tick = clock.tick
-driver.connect()
-script = Script(scenario, twin, np.random.default_rng(0))
-start = time.process_time()
-for _ in range(round(seconds * 30)):
-    tick()
-    record = driver.read()
-    driver.write_goal(driver.goal_for(script.command(record.timestamp)))
-wall = time.process_time() - start
+    try:  # the baseline's driver steps the twin inside read()
+        driver = TwinArmDriver(twin, control_dt=1.0 / 30)
+        tick = lambda: None
+    except TypeError:  # today the control loop's clock does
+        from lerobot_tear.control.clock import LockstepClock
+        driver = TwinArmDriver(twin)
+        clock = LockstepClock(twin, 1.0 / 30)
+        clock.start()
+        tick = clock.tick
+    driver.connect()
+    script = Script(scenario, twin, np.random.default_rng(0))
+    start = time.process_time()
+    for _ in range(round(seconds * 30)):
+        tick()
+        record = driver.read()
+        driver.write_goal(driver.goal_for(script.command(record.timestamp)))
+    return twin, time.process_time() - start
+
+drive(1.0)  # warms up: numba's one-time compile or cache load is not timed
+twin, wall = drive(float(sys.argv[1]))
 print(json.dumps({"factor": twin.time / wall, "us_per_step": wall / (twin.time / twin.dt) * 1e6}))
 """
 
 
 def run_single(code_root: Path, seconds: float, step: str = "default") -> dict[str, float]:
     """One twin at 30 Hz on one core, in a subprocess importing `lerobot_tear` from `code_root` (`step="python"`:
-    with the servo bank's compiled step switched off)."""
+    with the servo bank's compiled step switched off). `-P`: without it `python -c` puts the working directory
+    first on the path, and run from the repository root every implementation would import this checkout."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    args = [sys.executable, "-c", SINGLE_TWIN, str(seconds), step]
+    args = [sys.executable, "-P", "-c", SINGLE_TWIN, str(seconds), step]
     out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -107,7 +111,7 @@ print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]), python_step=
 def run_batch(code_root: Path, n_envs: int, seconds: float, step: str = "default") -> dict[str, float]:
     """`batch_factor` on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    args = [sys.executable, "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent), step]
+    args = [sys.executable, "-P", "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent), step]
     out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -142,30 +146,32 @@ def batch_factor(n_envs: int, seconds: float, *, python_step: bool = False) -> d
     from lerobot_tear.sim.twin import So101Twin, TwinConfig
     from lerobot_tear.so101 import JOINTS
 
-    for twin in (So101Twin(TwinConfig(), n_envs=n_envs), So101Twin(TwinConfig(), n_envs=n_envs)):  # the first warms up
+    def drive(seconds: float) -> tuple[So101Twin, float]:
+        twin = So101Twin(TwinConfig(), n_envs=n_envs)
         MixScenario().configure(twin.effects)
         bank = twin.servos
         if python_step:
             bank.compiled = False
             bank.refresh()
-        twin.step(10)
-    for env in range(n_envs):
-        for joint, registers in zip(JOINTS, bank.tables_of(env)):
-            registers.set_many(lerobot_configuration(joint))
-            registers.set("Torque_Enable", 1)
-    rng = np.random.default_rng(0)
-    amplitude = rng.uniform(100, 300, size=(n_envs, 6))
-    frequency = rng.uniform(0.1, 0.6, size=(n_envs, 6))
-    centre = np.array([2048, 1700, 2400, 2048, 2048, 2300])
-    ticks = round(seconds * CONTROL_HZ)
-    steps_per_tick = round(1 / CONTROL_HZ / twin.dt)
-    start = time.process_time()
-    for tick in range(ticks):
-        bank.telemetry()
-        t = tick / CONTROL_HZ
-        bank.write_goals(np.rint(centre + amplitude * np.sin(2 * np.pi * frequency * t)))
-        twin.step(steps_per_tick)
-    wall = time.process_time() - start
+        for env in range(n_envs):
+            for joint, registers in zip(JOINTS, bank.tables_of(env)):
+                registers.set_many(lerobot_configuration(joint))
+                registers.set("Torque_Enable", 1)
+        rng = np.random.default_rng(0)
+        amplitude = rng.uniform(100, 300, size=(n_envs, 6))
+        frequency = rng.uniform(0.1, 0.6, size=(n_envs, 6))
+        centre = np.array([2048, 1700, 2400, 2048, 2048, 2300])
+        steps_per_tick = round(1 / CONTROL_HZ / twin.dt)
+        start = time.process_time()
+        for tick in range(round(seconds * CONTROL_HZ)):
+            bank.telemetry()
+            t = tick / CONTROL_HZ
+            bank.write_goals(np.rint(centre + amplitude * np.sin(2 * np.pi * frequency * t)))
+            twin.step(steps_per_tick)
+        return twin, time.process_time() - start
+
+    drive(0.5)  # warms up: numba's one-time compile or cache load is not timed
+    twin, wall = drive(seconds)
     return {"aggregate_factor": n_envs * twin.time / wall, "us_per_env_step": wall / (n_envs * twin.time / twin.dt) * 1e6}
 
 
