@@ -10,7 +10,9 @@ or fused multiply-adds: the two agree to the bit). Kernels of the same formula w
 plain `numba.njit` functions with a small array loop beside them (`advance_profile`).
 
 Compiled once per machine: `cache=True` keeps the machine code in `__pycache__`, so only the first import
-after a change pays numba's compile time.
+after a change pays numba's compile time. numba checks only the file of the function it loads, so after
+editing a kernel here or in an effect module, delete the cached compiled step (`find lerobot_tear -name
+'*.nb[ic]' -delete`): it would otherwise keep the old kernel inlined.
 """
 
 from __future__ import annotations
@@ -120,11 +122,11 @@ def torque_slope(kt_per_ohm: float, slope_duty: float, v_bus: float, ke: float) 
 def supply_totals(idle_total_a: float, sensed_a: np.ndarray, duty: np.ndarray, resistance: np.ndarray) -> tuple[float, float]:
     """One arm's supply current [A] (its boards' idle current plus every servo's sensed duty·i) and its
     conductance dI/dV = Σ d²/R, summed in servo order."""
-    current, conductance = -0.0, -0.0  # as NumPy's reduction of a short row: first term + the rest in order
+    current, conductance = idle_total_a, 0.0  # added in order, as NumPy reduces a row of [idle, servo 1, ...]
     for s in range(sensed_a.size):
         current += sensed_a[s]
         conductance += duty[s] * duty[s] / resistance[s]
-    return idle_total_a + current, 0.0 + conductance
+    return current, conductance
 
 
 # --- the thermal network -----------------------------------------------------------------------------------
