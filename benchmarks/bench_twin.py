@@ -5,7 +5,8 @@
     python benchmarks/bench_twin.py --baseline=none        # skip the baseline implementation
     python benchmarks/bench_twin.py --before=9e18fac       # also the batched model before the speed work
 
-Speeds are ratios against a baseline in the same run: the servo model as it was at `--baseline` (default the
+Speeds are ratios against a baseline in the same run (each implementation first drives a throwaway twin the
+same way, so numba's one-time compile or cache load is not timed): the servo model as it was at `--baseline` (default the
 last commit of the scalar, per-servo implementation), exported from git into a temporary folder and run in a
 subprocess on the same scenario. `--before` adds a second reference (e.g. the batched model before a speed
 change), measured the same way for the single twin and the batch.
@@ -34,6 +35,7 @@ import sys
 import tarfile
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from tempfile import TemporaryDirectory
 
@@ -55,35 +57,45 @@ from lerobot_tear.drivers.twin import TwinArmDriver
 from lerobot_tear.sim.scenarios import MixScenario
 from lerobot_tear.sim.scenarios.script import Script
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
-seconds = float(sys.argv[1])
-twin = So101Twin(TwinConfig())
-scenario = MixScenario()
-scenario.configure(twin.effects)
-try:  # the baseline's driver steps the twin inside read()
-    driver = TwinArmDriver(twin, control_dt=1.0 / 30)
-    tick = lambda: None
-except TypeError:  # today the control loop's clock does
-    from lerobot_tear.control.clock import LockstepClock
-    driver = TwinArmDriver(twin)
-    clock = LockstepClock(twin, 1.0 / 30)
-    clock.start()
-    tick = clock.tick
-driver.connect()
-script = Script(scenario, twin, np.random.default_rng(0))
-start = time.process_time()
-for _ in range(round(seconds * 30)):
-    tick()
-    record = driver.read()
-    driver.write_goal(driver.goal_for(script.command(record.timestamp)))
-wall = time.process_time() - start
+
+def drive(seconds):
+    twin = So101Twin(TwinConfig())
+    scenario = MixScenario()
+    scenario.configure(twin.effects)
+    if sys.argv[2] == "python":  # this implementation's Python step (the compiled step switched off)
+        twin.servos.compiled = False
+        twin.servos.refresh()
+    try:  # the baseline's driver steps the twin inside read()
+        driver = TwinArmDriver(twin, control_dt=1.0 / 30)
+        tick = lambda: None
+    except TypeError:  # today the control loop's clock does
+        from lerobot_tear.control.clock import LockstepClock
+        driver = TwinArmDriver(twin)
+        clock = LockstepClock(twin, 1.0 / 30)
+        clock.start()
+        tick = clock.tick
+    driver.connect()
+    script = Script(scenario, twin, np.random.default_rng(0))
+    start = time.process_time()
+    for _ in range(round(seconds * 30)):
+        tick()
+        record = driver.read()
+        driver.write_goal(driver.goal_for(script.command(record.timestamp)))
+    return twin, time.process_time() - start
+
+drive(1.0)  # warms up: numba's one-time compile or cache load is not timed
+twin, wall = drive(float(sys.argv[1]))
 print(json.dumps({"factor": twin.time / wall, "us_per_step": wall / (twin.time / twin.dt) * 1e6}))
 """
 
 
-def run_single(code_root: Path, seconds: float) -> dict[str, float]:
-    """One twin at 30 Hz on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
+def run_single(code_root: Path, seconds: float, step: str = "default") -> dict[str, float]:
+    """One twin at 30 Hz on one core, in a subprocess importing `lerobot_tear` from `code_root` (`step="python"`:
+    with the servo bank's compiled step switched off). `-P`: without it `python -c` puts the working directory
+    first on the path, and run from the repository root every implementation would import this checkout."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    out = subprocess.run([sys.executable, "-c", SINGLE_TWIN, str(seconds)], env=env, check=True, capture_output=True, text=True)
+    args = [sys.executable, "-P", "-c", SINGLE_TWIN, str(seconds), step]
+    out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -92,14 +104,14 @@ import json, os, sys
 os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 sys.path.insert(0, sys.argv[3])
 from bench_twin import batch_factor
-print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]))))
+print(json.dumps(batch_factor(int(sys.argv[1]), float(sys.argv[2]), python_step=sys.argv[4] == "python")))
 """
 
 
-def run_batch(code_root: Path, n_envs: int, seconds: float) -> dict[str, float]:
+def run_batch(code_root: Path, n_envs: int, seconds: float, step: str = "default") -> dict[str, float]:
     """`batch_factor` on one core, in a subprocess importing `lerobot_tear` from `code_root`."""
     env = {**os.environ, "PYTHONPATH": str(code_root), "MUJOCO_GL": "egl"}
-    args = [sys.executable, "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent)]
+    args = [sys.executable, "-P", "-c", BATCH, str(n_envs), str(seconds), str(Path(__file__).parent), step]
     out = subprocess.run(args, env=env, check=True, capture_output=True, text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -126,33 +138,40 @@ def mujoco_alone(seconds: float) -> float:
     return seconds / (time.process_time() - start)
 
 
-def batch_factor(n_envs: int, seconds: float) -> dict[str, float]:
-    """`n_envs` twins stepped together at 30 Hz, each with its own goals and telemetry every tick."""
+def batch_factor(n_envs: int, seconds: float, *, python_step: bool = False) -> dict[str, float]:
+    """`n_envs` twins stepped together at 30 Hz, each with its own goals and telemetry every tick
+    (`python_step`: with the servo bank's compiled step switched off)."""
     from lerobot_tear.drivers.twin import lerobot_configuration
     from lerobot_tear.sim.scenarios import MixScenario
     from lerobot_tear.sim.twin import So101Twin, TwinConfig
     from lerobot_tear.so101 import JOINTS
 
-    twin = So101Twin(TwinConfig(), n_envs=n_envs)
-    MixScenario().configure(twin.effects)
-    bank = twin.servos
-    for env in range(n_envs):
-        for joint, registers in zip(JOINTS, bank.tables_of(env)):
-            registers.set_many(lerobot_configuration(joint))
-            registers.set("Torque_Enable", 1)
-    rng = np.random.default_rng(0)
-    amplitude = rng.uniform(100, 300, size=(n_envs, 6))
-    frequency = rng.uniform(0.1, 0.6, size=(n_envs, 6))
-    centre = np.array([2048, 1700, 2400, 2048, 2048, 2300])
-    ticks = round(seconds * CONTROL_HZ)
-    steps_per_tick = round(1 / CONTROL_HZ / twin.dt)
-    start = time.process_time()
-    for tick in range(ticks):
-        bank.telemetry()
-        t = tick / CONTROL_HZ
-        bank.write_goals(np.rint(centre + amplitude * np.sin(2 * np.pi * frequency * t)))
-        twin.step(steps_per_tick)
-    wall = time.process_time() - start
+    def drive(seconds: float) -> tuple[So101Twin, float]:
+        twin = So101Twin(TwinConfig(), n_envs=n_envs)
+        MixScenario().configure(twin.effects)
+        bank = twin.servos
+        if python_step:
+            bank.compiled = False
+            bank.refresh()
+        for env in range(n_envs):
+            for joint, registers in zip(JOINTS, bank.tables_of(env)):
+                registers.set_many(lerobot_configuration(joint))
+                registers.set("Torque_Enable", 1)
+        rng = np.random.default_rng(0)
+        amplitude = rng.uniform(100, 300, size=(n_envs, 6))
+        frequency = rng.uniform(0.1, 0.6, size=(n_envs, 6))
+        centre = np.array([2048, 1700, 2400, 2048, 2048, 2300])
+        steps_per_tick = round(1 / CONTROL_HZ / twin.dt)
+        start = time.process_time()
+        for tick in range(round(seconds * CONTROL_HZ)):
+            bank.telemetry()
+            t = tick / CONTROL_HZ
+            bank.write_goals(np.rint(centre + amplitude * np.sin(2 * np.pi * frequency * t)))
+            twin.step(steps_per_tick)
+        return twin, time.process_time() - start
+
+    drive(0.5)  # warms up: numba's one-time compile or cache load is not timed
+    twin, wall = drive(seconds)
     return {"aggregate_factor": n_envs * twin.time / wall, "us_per_env_step": wall / (n_envs * twin.time / twin.dt) * 1e6}
 
 
@@ -259,22 +278,38 @@ def main() -> None:
     parser.add_argument("--replay-hours", type=float, default=1.0)
     parser.add_argument("--baseline", default=BASELINE, help="git commit of the baseline implementation, or 'none'")
     parser.add_argument("--before", default=None, help="git commit of a second reference (single twin and batch)")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each measurement, interleaved; the fastest is kept")
+    parser.add_argument("--skip", default="", help="parts to leave out, comma-separated: replay, bus")
     args = parser.parse_args()
+    skip = {part.strip() for part in args.skip.split(",") if part.strip()}
     print(f"Machine load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (figures are provisional "
           "unless the machine was otherwise idle)\n")
 
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        baseline = None
-        if args.baseline != "none":
-            baseline = run_single(export_baseline(args.baseline, folder), args.sim_seconds)
-        before = before_batch = None
-        if args.before:
-            before_root = export_baseline(args.before, folder)
-            before = run_single(before_root, args.sim_seconds)
-            before_batch = run_batch(before_root, args.batch, args.sim_seconds / 4)
-        single = run_single(REPO, args.sim_seconds)
-        batch = run_batch(REPO, args.batch, args.sim_seconds / 4)
+        # Every measurement is repeated `--repeat` times, the implementations interleaved, and the fastest run of
+        # each kept: on a shared machine the least disturbed run is the closest to the implementation's own cost.
+        runs: dict[str, list[dict[str, float]]] = {}
+
+        def measure(name: str, run: Callable[[], dict[str, float]]) -> None:
+            runs.setdefault(name, []).append(run())
+
+        baseline_root = export_baseline(args.baseline, folder) if args.baseline != "none" else None
+        before_root = export_baseline(args.before, folder) if args.before else None
+        quarter = args.sim_seconds / 4
+        for _ in range(args.repeat):
+            if baseline_root:
+                measure("baseline", lambda: run_single(baseline_root, args.sim_seconds))
+            if before_root:
+                measure("before", lambda: run_single(before_root, args.sim_seconds))
+                measure("before_batch", lambda: run_batch(before_root, args.batch, quarter))
+            measure("single", lambda: run_single(REPO, args.sim_seconds))
+            measure("batch", lambda: run_batch(REPO, args.batch, quarter))
+            measure("python_single", lambda: run_single(REPO, args.sim_seconds, "python"))
+            measure("python_batch", lambda: run_batch(REPO, args.batch, quarter, "python"))
+        best = {name: max(results, key=lambda r: r.get("factor", r.get("aggregate_factor"))) for name, results in runs.items()}
+        baseline, before, before_batch = best.get("baseline"), best.get("before"), best.get("before_batch")
+        single, batch, python_single, python_batch = best["single"], best["batch"], best["python_single"], best["python_batch"]
         all_cores = os.sched_getaffinity(0)
         os.sched_setaffinity(0, {min(all_cores)})  # one core for the in-process measurement
         alone = mujoco_alone(args.sim_seconds)
@@ -288,6 +323,8 @@ def main() -> None:
               f"| twin: MuJoCo + six STS3215 models + arm driver | {single['factor']:.1f} | {single['us_per_step']:.0f} | – |")  # fmt: skip
         if baseline:
             print(f"| baseline ({args.baseline}): scalar per-servo model | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        print(f"| this implementation with the Python step (`compiled = False`) | {python_single['factor']:.1f} | "
+              f"{python_single['us_per_step']:.0f} | compiled {single['factor'] / python_single['factor']:.2f}× faster |")
         if before:
             print(f"| before ({args.before}) | {before['factor']:.1f} | {before['us_per_step']:.0f} | "
                   f"this one {single['factor'] / before['factor']:.2f}× faster |")
@@ -301,11 +338,15 @@ def main() -> None:
               f"{batch['us_per_env_step']:.0f} | {ratio} |")
         if baseline:
             print(f"| baseline: {args.batch} single twins one after another | {baseline['factor']:.1f} | {baseline['us_per_step']:.0f} | 1.00× |")
+        print(f"| the same with the Python step (`compiled = False`) | {python_batch['aggregate_factor']:.1f} | "
+              f"{python_batch['us_per_env_step']:.0f} | compiled {batch['aggregate_factor'] / python_batch['aggregate_factor']:.2f}× faster |")
         if before_batch:
             print(f"| before ({args.before}): {args.batch} environments | {before_batch['aggregate_factor']:.1f} | "
                   f"{before_batch['us_per_env_step']:.0f} | this one {batch['aggregate_factor'] / before_batch['aggregate_factor']:.2f}× faster |")
         print()
 
+        if "replay" in skip:
+            return
         replay = replay_times(hour_log(folder, args.replay_hours))
         hour_s = replay["hours"] * 3600
         print(f"## Replay of {replay['hours']:.2f} h of {CONTROL_HZ} Hz six-joint telemetry ({replay['rows']} rows)\n")
@@ -317,6 +358,8 @@ def main() -> None:
             print(f"| baseline: simulate the hour once with one scalar twin (extrapolated) | {hour_s / baseline['factor']:.0f} | – |")
         print()
 
+    if "bus" in skip:
+        return
     print(f"## Bus cost per control tick (positions + telemetry of 6 servos, {args.ticks} ticks)\n")
     print("| read | transactions | wire bytes | wire time at 1 Mbaud [ms] | host time on the pty [ms, median] |")
     print("|---|---:|---:|---:|---:|")

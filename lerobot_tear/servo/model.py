@@ -11,7 +11,8 @@ limits, protections) and the encoder reading into a PWM duty; the motor turns du
 speed into current and torque; the gear train transmits it with friction (and, when on, backlash); the
 losses heat the winding and case; the protections watch load, current and temperature. Effects enter at
 the hook points of `lerobot_tear.servo.effect.HOOKS`. On demand the sensors sample this state into the
-Present_* registers, quantised like the real ones.
+Present_* registers, quantised like the real ones. The step is compiled (`lerobot_tear.servo.compiled`) when
+every enabled effect has kernels, and composed of the effects' Python hooks otherwise, with the same numbers.
 
 Units are SI at the output shaft. Joint angle 0 rad is encoder step 2048 (the middle of a turn), which is
 where the SO-101 MJCF puts each joint's zero.
@@ -19,7 +20,7 @@ where the SO-101 MJCF puts each joint's zero.
 
 from __future__ import annotations
 
-import math
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -27,6 +28,24 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from lerobot_tear.servo.compiled import (
+    F_CURRENT_LIMIT,
+    N_OUTPUTS,
+    O_CURRENT,
+    O_DAMPING,
+    O_DEMAND,
+    O_DUTY,
+    O_EMF,
+    O_ERROR,
+    O_FRICTION,
+    O_SENSED,
+    O_SLOPE,
+    O_TORQUE,
+    CompiledStep,
+    compiled_step,
+    config_rows,
+    python_step_reason,
+)
 from lerobot_tear.servo.control_table import (
     BY_NAME,
     CURRENT_LSB_A,
@@ -42,6 +61,16 @@ from lerobot_tear.servo.control_table import (
 from lerobot_tear.servo.effect import HOOKS, Effect
 from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.servo.firmware import Firmware
+from lerobot_tear.servo.kernel import (
+    ENCODER_ZERO,
+    STEPS_PER_RAD,
+    advance_profile,
+    encoder_reading,
+    loop_demand,
+    motor_current,
+    supply_arrays,
+    torque_slope,
+)
 from lerobot_tear.servo.motor import DcMotor
 from lerobot_tear.servo.parameter import Component, model_version
 from lerobot_tear.servo.registers import RegisterFile
@@ -53,9 +82,8 @@ from lerobot_tear.so101 import JOINTS
 if TYPE_CHECKING:
     from lerobot_tear.servo.effects.mechanical import ArmKinematics
 
-STEPS_PER_RAD = STEPS_PER_REV / (2.0 * math.pi)
-ENCODER_ZERO = 2048
-"""Encoder step of joint angle 0 (before Homing_Offset)."""
+logger = logging.getLogger(__name__)
+
 MOVING_SPEED_STEPS_S = 20
 """Speed above which the Moving register reads 1 (estimate)."""
 THERMAL_INTERVAL_S = 0.01
@@ -337,6 +365,14 @@ SAMPLED_HIGH = np.array([np.inf, 32767, 1000, 255, 255, 32767, np.inf, np.inf, n
 bits)."""
 
 
+def _state_array(value: Any, shape: tuple[int, int]) -> np.ndarray:
+    """`value` as the compiled step reads and writes it: a writable C-contiguous float [n_envs, n_servos] array
+    (itself when it is one already)."""
+    if type(value) is np.ndarray and value.shape == shape and value.dtype == np.float64 and value.flags.c_contiguous and value.flags.writeable:
+        return value
+    return np.array(np.broadcast_to(value, shape), dtype=float)
+
+
 def _full(value: Any, shape: tuple[int, int]) -> np.ndarray:
     """`value` as a [n_envs, n_servos] array; one shared by every arm stays a broadcast view (stride 0 over arms)."""
     if isinstance(value, np.ndarray) and value.shape == shape:
@@ -461,6 +497,10 @@ class ServoBank:
         self.joint_stamp: Callable[[], float] | None = None
         """The stamp `joint_state` would return now, without reading the joints (optional: with it, a sample at an
         instant already sampled costs one call)."""
+        self.compiled = True
+        """Step with the compiled step when every enabled effect has kernels (`lerobot_tear.servo.compiled`); False
+        forces the Python step (the same numbers, to the bit, ~10x slower). Call `refresh()` after changing it."""
+        self._python_step_reason: str | None = None
         self.refresh()
         self.reset()
 
@@ -491,6 +531,11 @@ class ServoBank:
         self._version = model_version()
         self._network = self.model.thermal_network()
         self._idle_current = self.model.motor.idle_current_a
+        reason = python_step_reason(self) if self.compiled else "compiled=False"
+        if reason is not None and reason != self._python_step_reason:
+            logger.debug("servo bank %s: the Python step runs (%s)", self.shape, reason)
+        self._python_step_reason = reason
+        self._compiled = CompiledStep(self) if reason is None else None
         if hasattr(self, "winding_c"):
             self._update_motor_constants()
 
@@ -530,15 +575,16 @@ class ServoBank:
             self.goal_written = np.zeros(shape, dtype=bool)
             self.goal_written_any = False
             self._fresh_targets = True
-            self._supply_terms = np.zeros((self.n_envs, 2, shape[1] + 1))
-            """Per arm, what the supply adds up each step: [idle current, each servo's sensed current] and
-            [0, each servo's d²/R]: both sums in one reduction."""
-            self._supply_terms[:, 0, 0] = shape[1] * self._idle_current
+            self._idle_total_a = float(shape[1] * self._idle_current)
+            """The supply current of one arm's boards at rest [A]."""
             self.v_bus = self._source_v.copy()
             self.supply_current_a = np.full((self.n_envs, 1), shape[1] * self._idle_current)
             self.supply_conductance = np.zeros((self.n_envs, 1))
             self._rngs = [np.random.default_rng(s) for s in self._seeds]
-            self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
+            self._heat_j = np.zeros((3, *shape))
+            self._rows_of: LoopConfig | None = None
+            self._no_overload = SimpleNamespace(timer_s=np.zeros(shape), tripped=np.zeros(shape, dtype=bool))
+            self._thermal_span = 0.0
             self.friction_w = np.zeros(shape)
             self.motor_torque_nm = np.zeros(shape)
             self.viscous_nm_s_per_rad = np.zeros(shape)
@@ -621,8 +667,61 @@ class ServoBank:
 
     def step(self, dt: float, q: np.ndarray, qd: np.ndarray, load_nm: np.ndarray) -> ServoDrive:
         """Advance every servo by `dt` given each joint's angle, speed and the static load torque on it
-        (all [n_envs, n_servos]); returns what the servos apply to the joints."""
+        (all [n_envs, n_servos]); returns what the servos apply to the joints.
+
+        Runs the compiled step when every enabled effect has kernels, else composes the hooks in Python
+        (`python_step`): the same hook points in the same order, the same numbers."""
         self.sync()
+        if self._compiled is None:
+            return self.python_step(dt, q, qd, load_nm)
+        config, shape = self.config, self.shape
+        self.dt, self.q, self.qd, self.load_nm = dt, q, qd, load_nm
+        q, qd, load = (_state_array(x, shape) for x in (q, qd, load_nm))
+        if self._rows_of is not config:
+            self._config_rows, self._rows_of = config_rows(config), config
+        constants = self._constants
+        if constants is None:
+            constants = self._constants = np.empty((4, *shape))
+            for row, value in enumerate((self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm)):
+                constants[row] = value
+            self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm = constants
+        compiled = self._compiled
+        overload = self.state(compiled.overload) if compiled.overload is not None else self._no_overload
+        out, supply = np.empty((N_OUTPUTS, *shape)), np.empty((3, shape[0], 1))
+        thermal = compiled_step(
+            float(dt), self.time_s, self._thermal_span, self.thermal_interval_s, self._fresh_targets,
+            config.all_driving, compiled.flags, compiled.params, self._config_rows, config.torque_mode,
+            config.goal_steps, q, qd, load, self.target_steps, self.profile_speed, self.winding_c, self.case_c,
+            self.overcurrent_s, overload.timer_s, overload.tripped, constants, self._heat_j, self.friction_w,
+            self._source_v, self._ambient_c, self._idle_total_a, self.v_bus, self.supply_current_a,
+            self.supply_conductance, out, supply,
+        )  # fmt: skip
+        self._fresh_targets = False
+        self.v_bus, self.supply_current_a, self.supply_conductance = supply
+        self.duty, self.motor_current_a, self.sensed_current_a = out[O_DUTY], out[O_CURRENT], out[O_SENSED]
+        self.motor_torque_nm, self.viscous_nm_s_per_rad = out[O_TORQUE], out[O_DAMPING]
+        self.error_steps, self.demand, self.emf, self.motor_speed = out[O_ERROR], out[O_DEMAND], out[O_EMF], qd
+        self._thermal_span = 0.0 if thermal else self._thermal_span + dt
+        self._protect(thermal, compiled.flags[F_CURRENT_LIMIT])
+        self.time_s += dt
+        return ServoDrive(out[O_TORQUE], out[O_FRICTION], out[O_DAMPING], out[O_SLOPE])
+
+    def _protect(self, thermal_update: bool, current_limited: bool) -> None:
+        """After a step: the protections (`_unload_protected`) where that step's physics calls for them, and
+        the goal-write flags cleared."""
+        config = self.config
+        if thermal_update or self._check_overheat:
+            self._unload_protected()
+        if current_limited and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
+            self._unload_protected()
+        if self.goal_written_any:
+            self.goal_written[:] = False
+            self.goal_written_any = False
+        self._stepped = True
+
+    def python_step(self, dt: float, q: np.ndarray, qd: np.ndarray, load_nm: np.ndarray) -> ServoDrive:
+        """`step` composed of the enabled effects' Python hooks (any effect set; `step` uses it when an effect
+        has no kernel)."""
         hooks, config = self._hooks, self.config
         self.dt, self.q, self.qd, self.load_nm = dt, q, qd, load_nm
         goal = config.goal_steps
@@ -646,7 +745,7 @@ class ServoBank:
         if hooks["goal"]:
             moving &= ~np.isnan(goal)
         if np.count_nonzero(moving):
-            advanced, speed = self.model.firmware.advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, dt)
+            advanced, speed = advance_profile(target, speed, goal, config.speed_cap, config.accel_cap, float(dt))
             if hooks["goal"]:  # a goal not yet due (NaN) leaves its servo's profile where it is
                 advanced, speed = np.where(moving, advanced, target), np.where(moving, speed, self.profile_speed)
             # (otherwise every goal is finite, and the profile leaves a servo at rest on its goal as it is)
@@ -657,7 +756,7 @@ class ServoBank:
         for effect in hooks["position_gain"]:
             kp = effect.position_gain(kp, self)
         # P on the error, D on the error's rate of change (the profiled target's speed minus the joint's)
-        raw = (kp * error + config.kd * self.profile_speed) / STEPS_PER_RAD - config.kd * qd
+        raw = loop_demand(kp, error, config.kd, self.profile_speed, qd)
         for effect in hooks["demand"]:
             raw = effect.demand(raw, self)
         limit = config.duty_limit
@@ -689,8 +788,8 @@ class ServoBank:
             duty = limited
             if np.count_nonzero(cut):
                 slope_duty = np.where(cut, 0.0, slope_duty)
-        current = (duty * v_bus - emf) / resistance
-        slope = self._kt_per_ohm * (slope_duty * v_bus + (self.back_emf_constant if hooks["back_emf"] else 0.0))
+        current = motor_current(duty, v_bus, emf, resistance)
+        slope = torque_slope(self._kt_per_ohm, slope_duty, v_bus, self.back_emf_constant if hooks["back_emf"] else 0.0)
         if not config.all_driving:
             current = np.where(config.closed, current, 0.0)
             slope = np.where(config.closed, np.where(config.driving, slope, self._kt_per_ohm * self.back_emf_constant), 0.0)
@@ -700,11 +799,10 @@ class ServoBank:
                 torque = effect.transmit(torque, self)
             slope = np.where(torque == 0.0, 0.0, slope)  # e.g. inside a backlash gap nothing reaches the joint
         self.duty, self.motor_current_a, self.motor_torque_nm = duty, current, torque
-        terms = self._supply_terms
-        self.sensed_current_a = terms[:, 0, 1:] = duty * current
-        np.divide(duty * duty, resistance, out=terms[:, 1, 1:])
-        totals = np.add.reduce(terms, axis=2)  # in servo order, as the supply adds them
-        self.supply_current_a, self.supply_conductance = totals[:, :1], totals[:, 1:]  # dI/dV at this duty
+        self.sensed_current_a = sensed = duty * current
+        self.supply_current_a, self.supply_conductance = supply_arrays(  # dI/dV at this duty
+            self._idle_total_a, sensed, _full(duty, self.shape), _full(resistance, self.shape)
+        )
 
         # friction: viscous first, then the budget (gear_efficiency reads the torque the motor makes and the
         # no-load losses); grease follows the case temperature of the last thermal update
@@ -719,25 +817,20 @@ class ServoBank:
 
         # heat: the network advances at the thermal rate, with the mean heat of the steps since
         joule_w, idle_w = current * current * resistance, v_bus * self._idle_current
-        self._joule_j += joule_w * dt
-        self._idle_j += idle_w * dt
-        self._friction_j += friction_w * dt
+        heat_j = self._heat_j  # [joule, idle, friction] energy since the last thermal update [J]
+        heat_j[0] += joule_w * dt
+        heat_j[1] += idle_w * dt
+        heat_j[2] += friction_w * dt
         self._thermal_span += dt
-        if self._thermal_span >= self.thermal_interval_s - 1e-9:
+        thermal = self._thermal_span >= self.thermal_interval_s - 1e-9
+        if thermal:
             span = self._thermal_span
-            self.friction_w = self._friction_j / span
-            self._advance_heat(Heat(self._joule_j / span, self._idle_j / span), span)
-            self._joule_j, self._idle_j, self._friction_j, self._thermal_span = 0.0, 0.0, 0.0, 0.0
-        elif self._check_overheat:
-            self._unload_protected()
-        if hooks["limit_duty"] and config.any_overcurrent_cut and np.count_nonzero(self.overcurrent_s >= config.overcurrent_time_s):
-            self._unload_protected()
-
-        if self.goal_written_any:
-            self.goal_written[:] = False
-            self.goal_written_any = False
+            self.friction_w = heat_j[2] / span
+            self._advance_heat(Heat(heat_j[0] / span, heat_j[1] / span), span)
+            heat_j[:] = 0.0
+            self._thermal_span = 0.0
+        self._protect(thermal, bool(hooks["limit_duty"]))
         self.time_s += dt
-        self._stepped = True
         return ServoDrive(torque, _full(friction, self.shape), _full(damping, self.shape), _full(slope, self.shape))
 
     def _advance_heat(self, heat: Heat, span: float) -> None:
@@ -750,7 +843,6 @@ class ServoBank:
             heat = effect.heat(heat, self)
         self.winding_c, self.case_c = self._network.euler_step(self.winding_c, self.case_c, heat, ambient, span)
         self._update_motor_constants()
-        self._unload_protected()
 
     def _update_motor_constants(self) -> None:
         motor = self.model.motor
@@ -763,10 +855,11 @@ class ServoBank:
             ke = effect.back_emf_constant(ke, self)
         self.resistance, self.torque_constant, self.back_emf_constant = resistance, kt, ke
         self._kt_per_ohm = kt / resistance
+        self._constants: np.ndarray | None = None  # the compiled step's copy [R, kt, ke, kt/R], rebuilt on use
 
     def encoder(self) -> np.ndarray:
         """Where each encoder reads its joint now [steps, unrounded, before Homing_Offset], through the hooks."""
-        encoder = ENCODER_ZERO + self.q * STEPS_PER_RAD
+        encoder = encoder_reading(self.q)
         for effect in self._hooks["encoder"]:
             encoder = effect.encoder(encoder, self)
         return encoder
@@ -855,16 +948,16 @@ class ServoBank:
 
     def _physical(self) -> np.ndarray:
         """Servos whose state is still physical: finite, the bus between 0 V and well above its source, the
-        windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation."""
-        with np.errstate(invalid="ignore"):
-            bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
-            return (
-                (np.abs(self.winding_c) < 1000.0) & bus
-                & (np.abs(self.case_c) < 1000.0)
-                & (np.abs(self.motor_current_a) < 1000.0)
-                & np.isfinite(self.q)
-                & np.isfinite(self.qd)
-            )
+        windings below 1000 °C, currents below 1000 A. Anything else is a diverging simulation (NaN compares
+        False, without a warning)."""
+        bus = (self.v_bus >= 0.0) & (self.v_bus <= 2.0 * self._source_v + 1.0)  # [n_envs, 1]: broadcasts
+        return (
+            (np.abs(self.winding_c) < 1000.0) & bus
+            & (np.abs(self.case_c) < 1000.0)
+            & (np.abs(self.motor_current_a) < 1000.0)
+            & np.isfinite(self.q)
+            & np.isfinite(self.qd)
+        )
 
     def _diverged(self, finite: np.ndarray) -> None:
         envs = sorted({int(e) for e in np.nonzero(~finite)[0]})
