@@ -10,16 +10,19 @@ or fused multiply-adds: the two agree to the bit). Kernels of the same formula w
 plain `numba.njit` functions with a small array loop beside them (`advance_profile`).
 
 Compiled once per machine: `cache=True` keeps the machine code in `__pycache__`, so only the first import
-after a change pays numba's compile time. numba checks only the file of the function it loads, so after
-editing a kernel here or in an effect module, delete the cached compiled step (`find lerobot_tear -name
-'*.nb[ic]' -delete`): it would otherwise keep the old kernel inlined.
+after a change pays numba's compile time. numba checks only the file of the function it loads, not the files
+of the kernels it inlined (numba/numba#1833), so a cached compiled step would keep an edited kernel's old
+code: `drop_stale_caches` deletes the servo package's cached machine code whenever any of its sources
+changed since it was cached.
 """
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 from collections.abc import Callable
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -31,6 +34,35 @@ ENCODER_ZERO = 2048
 """Encoder step of joint angle 0 (before Homing_Offset)."""
 
 
+SOURCES_STAMP: str = "kernel-sources.sha256"
+"""The file in the package's `__pycache__` that names the sources its cached machine code was compiled from."""
+
+
+def drop_stale_caches(package: Path) -> bool:
+    """Delete numba's cached machine code (`*.nbi`, `*.nbc`) under `package` if any of its Python sources
+    changed since the code was cached; returns whether it did. Kernels of one file are inlined into the
+    compiled functions of another, and numba only checks the latter's file (numba/numba#1833). A package
+    that cannot be written to (an installed one) keeps its cache: its sources change only on reinstall,
+    which rewrites every file and so invalidates numba's own check."""
+    sources = sorted(path for path in package.rglob("*.py") if "__pycache__" not in path.parts)
+    digest = hashlib.sha256()
+    for path in sources:
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    stamp = package / "__pycache__" / SOURCES_STAMP
+    if stamp.is_file() and stamp.read_text() == digest.hexdigest():
+        return False
+    try:
+        cached = [path for pattern in ("*.nbi", "*.nbc") for path in package.rglob(pattern)]
+        for path in cached:
+            path.unlink(missing_ok=True)
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    except OSError:
+        return False
+    return bool(cached)
+
+
+drop_stale_caches(Path(__file__).parent)
 jit = numba.njit(cache=True, nogil=True)
 """How kernels and the compiled step are compiled (no fast-math: results equal to the bit)."""
 

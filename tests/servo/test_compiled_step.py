@@ -16,6 +16,7 @@ import pytest
 from lerobot_tear.servo import effect as effect_registry
 from lerobot_tear.servo.control_table import StatusBit
 from lerobot_tear.servo.effect import Effect
+from lerobot_tear.servo.kernel import drop_stale_caches
 from lerobot_tear.servo.model import OperatingConditions, ServoBank, ServoModel
 from lerobot_tear.servo.parameter import Parameter
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
@@ -141,3 +142,28 @@ def test_effects_that_act_outside_the_step_keep_it_compiled_and_latency_or_backl
         bank = ServoBank(ServoModel("sts3215_c001", effect))
         assert bank._compiled is None
         assert bank._python_step_reason == f"no compiled kernel for {effect} ({hooks})"
+
+
+def test_cached_machine_code_is_dropped_when_any_source_of_the_package_changes(tmp_path):
+    """numba checks only the file of the function it loads, not those of the kernels it inlined
+    (numba/numba#1833): an edit to any source of the package must drop every cached `.nbi`/`.nbc`."""
+    package = tmp_path / "servo"
+    (package / "effects" / "__pycache__").mkdir(parents=True)
+    (package / "__pycache__").mkdir()
+    (package / "kernel.py").write_text("A = 1\n")
+    (package / "effects" / "friction.py").write_text("B = 1\n")
+
+    def cache_files() -> list[str]:
+        for name in ("__pycache__/step.nbi", "__pycache__/step.1.nbc", "effects/__pycache__/f.nbc"):
+            (package / name).write_bytes(b"machine code")
+        return sorted(str(path.relative_to(package)) for path in package.rglob("*.nb[ic]"))
+
+    assert len(cache_files()) == 3
+    assert drop_stale_caches(package)  # no record of what the cache was compiled from: dropped
+    assert list(package.rglob("*.nb[ic]")) == []
+    cache_files()
+    assert not drop_stale_caches(package)  # nothing changed: the cache stays
+    assert len(list(package.rglob("*.nb[ic]"))) == 3
+    (package / "effects" / "friction.py").write_text("B = 2\n")  # a kernel in another file is edited
+    assert drop_stale_caches(package)
+    assert list(package.rglob("*.nb[ic]")) == []
