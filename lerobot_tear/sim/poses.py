@@ -10,6 +10,7 @@ from typing import Final
 
 import numpy as np
 
+from lerobot_tear.servo.model import ENCODER_ZERO, STEPS_PER_RAD
 from lerobot_tear.so101 import JOINTS
 
 GRIPPER_CLOSED: Final = -0.174533
@@ -18,6 +19,22 @@ GRIPPER_CUBE: Final = 0.1346
 """Pads parallel 25 mm apart: just closed on the scene's cube."""
 GRIPPER_OPEN: Final = 1.0
 """Wide enough to pass around the cube with margin."""
+
+LOAD_SWEEP_LOGGED: Final = (np.array([1974, 2049, 2097, 1976, 2114, ENCODER_ZERO]) - ENCODER_ZERO) / STEPS_PER_RAD
+"""The loaded arm's Goal_Position in the public SO-101 load sweep (Minko82/xlerobot-pro-data, A2/actuator_load),
+relative to the calibration's middle (the MJCF zero); the gripper at its zero. The sweep does not publish the
+arm's calibration, so these are the joint angles only up to how well the arm was put in the middle of its range."""
+LOAD_SWEEP_FITTED_DEG: Final = {"shoulder_lift": -20.1}
+"""shoulder_lift of the `load_sweep` pose [deg], fitted to the 100 g run's shoulder_lift Present_Load (0.050) by
+`python scripts/fit_load_sweep_pose.py`: a regression guard on that run; the 500 g and 800 g runs validate it."""
+
+
+def _load_sweep_pose() -> np.ndarray:
+    q = LOAD_SWEEP_LOGGED.copy()
+    for joint, degrees in LOAD_SWEEP_FITTED_DEG.items():
+        q[JOINTS.index(joint)] = np.radians(degrees)
+    return q
+
 
 POSES: Final[dict[str, np.ndarray]] = {
     # The scene's `home` keyframe: folded rest pose.
@@ -28,6 +45,8 @@ POSES: Final[dict[str, np.ndarray]] = {
     "straight_out": np.radians([0.0, 76.03, -73.31, -5.73, 0.0, 0.0]),
     # A raised working pose, TCP 17 cm over the table: the centre of the multisine motion.
     "ready": np.radians([0.0, -30.0, 20.0, 40.0, 0.0, 20.0]),
+    # The public SO-101 load sweep's hold: the loaded arm's logged goals, shoulder_lift fitted (upper arm 6° back).
+    "load_sweep": _load_sweep_pose(),
 }
 
 

@@ -92,10 +92,10 @@ MEASURED_LOAD = {0.1: 0.050, 0.5: 0.129, 0.8: 0.217}
 """Mean Present_Load of shoulder_lift (0.1 % duty counts / 1000)."""
 SECOND_GENERATION_HOLD = pytest.mark.xfail(
     strict=True,
-    reason="known discrepancy, to fix (not a loosened check): the 12 V twin holds the sweep's payloads ~0.02 duty "
-    "above the measured Present_Load at every payload (0.069 / 0.157 / 0.229 against 0.050 / 0.129 / 0.217; the rise "
-    "per payload is right, the offset is the arm's own weight, see docs/servo-model.md), so it heats faster "
-    "(800 g: 53 °C at 604 s against 48, 70 °C and an overheat cut before 30 min; first-order tau 11 min against 28)",
+    reason="known discrepancy, to fix (not a loosened check): in the fitted load_sweep pose the 12 V twin holds 800 g "
+    "at 0.220 duty over 10-300 s against the measured 0.202 (the arm sags under the load and the thread's lever grows), "
+    "and its elbow_flex carries 0.23 against the measured 0.137, so it heats faster: 43 / 51 / 65 / 63 °C at "
+    "302 / 604 / 1302 / 1654 s against 41 / 48 / 60 / 64, first-order tau 14 min against 28 (see docs/servo-model.md)",
 )
 
 
@@ -104,7 +104,7 @@ def _sweep_hold(args: tuple[float, str]) -> tuple[float, str]:
     config = SessionConfig(
         variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0,
         duration=1800, fps=5, timestep=0.005, out=Path(out),
-        scenario=HoldScenario(pose="upright", payload_kg=payload_kg, lever_m=0.186),
+        scenario=HoldScenario(pose="load_sweep", payload_kg=payload_kg, lever_m=0.186),
     )  # fmt: skip
     record_session(config, progress=False)
     return payload_kg, out
@@ -126,8 +126,8 @@ def _lift(log, channel: str) -> tuple[np.ndarray, np.ndarray]:
 @SECOND_GENERATION_HOLD
 @pytest.mark.slow
 def test_an_800_g_hold_heats_shoulder_lift_like_the_measured_arm_within_3_kelvin(sweep):
-    # First generation (fps 5, 5 ms step): 40 / 46 / 57 / 61 °C against the measured 41 / 48 / 60 / 64; now 43 / 53 / 68 / 62
-    # (an overheat cut at 70 °C before 1654 s).
+    # First generation (fps 5, 5 ms step): 40 / 46 / 57 / 61 °C against the measured 41 / 48 / 60 / 64; in the upright
+    # pose 43 / 53 / 68 / 62 (an overheat cut at 70 °C before 1654 s); in the fitted load_sweep pose 43 / 51 / 65 / 63.
     t, temperature = _lift(sweep[0.8], "temperature")
     for seconds, measured in MEASURED_800G_C.items():
         assert temperature[np.searchsorted(t, seconds)] == pytest.approx(measured, abs=3), seconds
@@ -144,17 +144,17 @@ def test_the_heating_time_constant_is_tens_of_minutes(sweep, payload_kg):
         return start + rise_c * (1 - np.exp(-(time_s - t[settled][0]) / tau_s))
 
     (rise_c, tau_s), _ = curve_fit(first_order, t[settled], temperature[settled], p0=(20.0, 1800.0))
-    # A first-order fit of the measured 800 g points gives τ ≈ 28 min (ΔT∞ ≈ 50 K); the twin gives 19 min
-    # (500 g) and 11 min (800 g, cut by the overheat protection at 70 °C). A 30-minute record constrains τ only loosely, hence the range.
+    # A first-order fit of the measured 800 g points gives τ ≈ 28 min (ΔT∞ ≈ 50 K); in the fitted load_sweep pose the
+    # twin gives 19 min (500 g) and 14 min (800 g; 11 min in the upright pose, cut by the overheat protection at 70 °C).
+    # A 30-minute record constrains τ only loosely, hence the range.
     assert 15.0 <= tau_s / 60.0 <= 45.0
     assert rise_c > 0
 
 
-@SECOND_GENERATION_HOLD
 @pytest.mark.slow
 def test_the_steady_temperature_rises_with_load_as_in_the_measured_sweep(sweep):
-    # First generation: 34 / 45 / 63 °C after 30 min, now 38 / 52 / 70, against the measured peaks 37 / 48 / 65 (the 800 g run was
-    # stopped at 65 °C after 27.8 min). The 100 g servo barely heats; its measured peak mostly reflects
+    # First generation: 34 / 45 / 63 °C after 30 min; upright pose 38 / 52 / 70; fitted load_sweep pose 36 / 49 / 68,
+    # against the measured peaks 37 / 48 / 65 (the 800 g run was stopped at 65 °C after 27.8 min). The 100 g servo barely heats; its measured peak mostly reflects
     # where that servo idled (the unloaded control arm read 33-39 °C), hence the wider tolerance.
     peaks = {kg: _lift(log, "temperature")[1].max() for kg, log in sweep.items()}
     assert peaks[0.1] < peaks[0.5] < peaks[0.8]
@@ -165,7 +165,9 @@ def test_the_steady_temperature_rises_with_load_as_in_the_measured_sweep(sweep):
 
 @pytest.mark.slow
 def test_the_hold_duty_matches_the_measured_present_load(sweep):
-    # Reproduced: 0.069 / 0.157 / 0.229 duty against the measured mean Present_Load 0.050 / 0.129 / 0.217.
+    # Reproduced in the fitted load_sweep pose (shoulder_lift fitted to the 100 g run's Present_Load: a regression guard
+    # there, a validation at 500 g and 800 g): 0.053 / 0.143 / 0.220 duty against the measured mean Present_Load
+    # 0.050 / 0.129 / 0.217 (upright pose: 0.069 / 0.157 / 0.229).
     settled = {}
     for kg, log in sweep.items():
         t, load = _lift(log, "load")
@@ -173,14 +175,14 @@ def test_the_hold_duty_matches_the_measured_present_load(sweep):
         assert settled[kg] == pytest.approx(MEASURED_LOAD[kg], abs=0.03), kg
     # What the gears alone decide, whatever the arm's own weight: each 100 g more (0.18 N·m at 0.186 m) is held
     # back-driven with η_b = 1/(1 + K_m) of its torque, 0.020 duty at 12 V; K_m comes from the datasheet stall
-    # torque, not from this sweep, whose 100 g → 500 g runs rise 0.0198 duty per 100 g. Reproduced: 0.0221.
+    # torque, not from this sweep, whose 100 g → 500 g runs rise 0.0198 duty per 100 g. Reproduced: 0.0225.
     per_100_g = (settled[0.5] - settled[0.1]) / 4
     assert per_100_g == pytest.approx((MEASURED_LOAD[0.5] - MEASURED_LOAD[0.1]) / 4, rel=0.15)
 
 
 @pytest.mark.slow
 def test_present_current_reads_the_supply_side_current_measured_in_the_sweep(sweep):
-    # Reproduced mean Present_Current counts 2.1 / 10.4 / 17.7 against the measured 1.5 / 9.9 / 25.6: the
+    # Reproduced mean Present_Current counts 1.1 / 8.5 / 17.4 against the measured 1.5 / 9.9 / 25.6: the
     # register reads duty·i (a supply-side shunt), far below the motor current torque/kt would need.
     measured = {0.1: 1.5, 0.5: 9.9, 0.8: 25.6}
     for kg, log in sweep.items():

@@ -29,12 +29,12 @@ class HoldScenario(Scenario):
     `payload_joint`'s axis, and hold until the session ends.
 
     Reproduces the public SO-101 load sweep (12 V supply, 24.4 °C, 0.1/0.5/0.8 kg at 0.186 m from
-    shoulder_lift), e.g.:
-        lerobot-tear sim-record --scenario.type=hold --scenario.payload_kg=0.8 --variant=sts3215_c018
+    shoulder_lift, in its `load_sweep` pose), e.g.:
+        lerobot-tear sim-record --scenario.type=hold --scenario.pose=load_sweep --scenario.payload_kg=0.8 --variant=sts3215_c018
             --ambient_c=24.4 --initial_temperature_c=33 --duration=1800 --out=hold_800g.parquet
     """
 
-    # Named pose to hold: upright, straight_out, ready or home (see lerobot_tear/sim/poses.py).
+    # Named pose to hold: upright, straight_out, ready, home or load_sweep (see lerobot_tear/sim/poses.py).
     pose: str = "upright"
     # Mass hung on the thread [kg]; 0 holds the bare arm.
     payload_kg: float = 0.0
