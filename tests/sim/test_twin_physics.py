@@ -101,9 +101,11 @@ SECOND_GENERATION_HOLD = pytest.mark.xfail(
 
 def _sweep_hold(args: tuple[float, str]) -> tuple[float, str]:
     payload_kg, out = args
+    # A static hold: 10 ms physics steps and servo updates reproduce the 5 ms run's numbers (hold duty and current to
+    # register resolution, temperatures within one 1 °C LSB) at half the cost.
     config = SessionConfig(
         variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0,
-        duration=1800, fps=5, timestep=0.005, out=Path(out),
+        duration=1800, fps=5, timestep=0.01, servo_interval_s=0.01, out=Path(out),
         scenario=HoldScenario(pose="load_sweep", payload_kg=payload_kg, lever_m=0.186),
     )  # fmt: skip
     record_session(config, progress=False)
