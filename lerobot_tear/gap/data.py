@@ -36,6 +36,7 @@ from lerobot_tear.drivers.twin import TWIN_ROBOT_ID
 from lerobot_tear.paths import CALIBRATION
 from lerobot_tear.servo.model import encoder_steps
 from lerobot_tear.servo.variant import DEFAULT_VARIANT, load_variant
+from lerobot_tear.sim.poses import POSES
 from lerobot_tear.sim.poses import pose as named_pose
 from lerobot_tear.so101 import JOINTS
 from lerobot_tear.telemetry.dataset import TELEMETRY_DIR, dataset_episode_logs, read_dataset_telemetry
@@ -215,7 +216,7 @@ def prepare(
             )  # fmt: skip
             raise GapInputError(
                 f"{source.name}: {why}; the free-running twin needs every joint's absolute angle, so give the pose the "
-                "arm held, e.g. --reference_pose=upright (upright, straight_out, ready or home)"
+                f"arm held, e.g. --reference_pose=upright (known poses: {', '.join(POSES)})"
             )
         for joint in JOINTS:
             for channel in CHANNELS:
