@@ -59,14 +59,15 @@ SHIPPED_FILES = ("config.json", "model.safetensors")
 """Besides the processor files (`policy_preprocessor*`, `policy_postprocessor*`), what `--out` gets."""
 
 
-def train_command(dataset_root: Path, steps: int, output_dir: Path) -> list[str]:
+def train_command(dataset_root: Path, steps: int, output_dir: Path, save_freq: int | None = None) -> list[str]:
+    """`lerobot-train`'s command line; a checkpoint every `save_freq` steps (default: only the last)."""
     return [
         str(Path(sys.executable).with_name("lerobot-train")),
         f"--dataset.repo_id={REPO_ID}",
         f"--dataset.root={dataset_root}",
         *ACT_FLAGS,
         f"--steps={steps}",
-        f"--save_freq={steps}",
+        f"--save_freq={save_freq or steps}",
         f"--log_freq={max(1, steps // 20)}",
         f"--output_dir={output_dir}",
     ]
@@ -87,6 +88,7 @@ def main() -> None:
     parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
     parser.add_argument("--episodes", type=int, default=100, help="demonstrations to record if none are there")
     parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--save_freq", type=int, default=None, help="also keep every N-th step's checkpoint")
     parser.add_argument("--output_dir", type=Path, default=Path("outputs/train/act_lift_base"))
     parser.add_argument("--out", type=Path, default=CHECKPOINTS / "act_lift_base")
     args = parser.parse_args()
@@ -94,7 +96,7 @@ def main() -> None:
     if args.output_dir.exists():
         shutil.rmtree(args.output_dir)  # lerobot-train refuses an existing run folder without --resume
     environment = os.environ | {"HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
-    subprocess.run(train_command(args.dataset_root, args.steps, args.output_dir), check=True, env=environment)
+    subprocess.run(train_command(args.dataset_root, args.steps, args.output_dir, args.save_freq), check=True, env=environment)
     ship(args.output_dir / "checkpoints" / "last" / "pretrained_model", args.out)
     print(f"ACT base: {args.out}")
 
