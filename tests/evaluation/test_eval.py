@@ -147,6 +147,18 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
         run(changed)
 
 
+def test_a_block_steps_its_episodes_together_as_each_would_run_alone():
+    """A job steps its seeds on one batched twin; each episode's whole trajectory (hashed every tick) equals
+    that seed's run as a block of one, in world (a) with its degradation noise and in world (b) with a
+    per-episode pre-heated, current-limited, sagging twin (TCV_mod), under a stateful baseline (MRAC)."""
+    for world in ("action", "physical"):
+        kwargs = dict(world=world, condition="TCV_mod", method="mrac", horizon=25)
+        together = evaluate.run_block(seeds=[11, 12, 13], **kwargs)
+        alone = [evaluate.run_block(seeds=[seed], **kwargs)[0] for seed in (11, 12, 13)]
+        assert together == alone, world
+        assert len({episode["trajectory_sha256"] for episode in together}) == 3  # three different episodes
+
+
 # --- acceptance ----------------------------------------------------------------------------------------------------
 
 
