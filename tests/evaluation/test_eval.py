@@ -21,7 +21,9 @@ from lerobot_tear.evaluation.conditions import (
     episode_telemetry,
     physical_setting,
 )
+from lerobot_tear.evaluation.episodes import EvalWorld
 from lerobot_tear.evaluation.evaluate import EvalConfig, EvalJobsFailed, plan, run
+from lerobot_tear.evaluation.methods import make_rectifier
 from lerobot_tear.evaluation.executor import LocalExecutorConfig
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.safety import TrialSetupError
@@ -145,6 +147,24 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
         EvalJobsFailed, match=r"table/action/cool/base/s1: AssertionError: a finished job ran again"
     ):
         run(changed)
+
+
+def test_world_a_degrades_each_arm_joint_by_its_nominal_capacity_which_the_assumed_inverse_undoes():
+    """The eval's chain is consistent: world (a)'s deterministic degradation is each arm joint's nominal
+    capacity (T_mod, 58 °C: ρ_T = 1 − 0.95·(58 − 43)/32 = 0.5546875; C 0.30 and V 1.00 cost nothing), the
+    gripper is spared, and the assumed-model inverse (= TeAR's SFT target) restores an unclipped command."""
+    world = EvalWorld("action", "T_mod")
+    try:
+        telemetry = episode_telemetry("T_mod", 0)
+        degradation = world.degradations([0])[0]
+        capacity = degradation.axis_capacity(telemetry)
+        np.testing.assert_allclose(capacity, [0.5546875] * 5 + [1.0])
+        command = np.array([0.1, -0.3, 0.5, 0.05, -0.2, 0.4])
+        inverse = make_rectifier("inverse", world.curves).rectify(np.zeros(12), command, telemetry)
+        np.testing.assert_allclose(capacity * inverse, command)
+        assert inverse[5] == command[5]
+    finally:
+        world.close()
 
 
 def test_a_block_steps_its_episodes_together_as_each_would_run_alone():
