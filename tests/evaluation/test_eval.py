@@ -23,11 +23,12 @@ from lerobot_tear.evaluation.conditions import (
 )
 from lerobot_tear.evaluation.episodes import EvalWorld
 from lerobot_tear.evaluation.evaluate import EvalConfig, EvalJobsFailed, plan, run
-from lerobot_tear.evaluation.methods import make_rectifier
 from lerobot_tear.evaluation.executor import LocalExecutorConfig
+from lerobot_tear.evaluation.methods import make_rectifier
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.paths import CHECKPOINTS
 from lerobot_tear.viz.entities import command_path
 from lerobot_tear.viz.rrd import read_rrd
 
@@ -184,12 +185,14 @@ def test_a_block_steps_its_episodes_together_as_each_would_run_alone():
 
 @pytest.fixture(scope="module")
 def reduced_run(tmp_path_factory) -> tuple[dict, Path]:
-    """World (a), the paper's protocol, at reduced size: every condition, base and the shipped TeAR adapter,
-    one evaluation seed, one paired episode per condition."""
+    """World (a), the paper's protocol, at reduced size: every condition, the scripted base and TeAR trained
+    with the paper's recipe on the lift demonstrations (nominal-curve targets), one evaluation seed, one
+    paired episode per condition."""
     out = tmp_path_factory.mktemp("eval")
     config = EvalConfig(
         worlds=["action"],
         methods=["base", "tear"],
+        tear=CHECKPOINTS / "tear_lift_nominal",
         seeds=[101],
         episodes=1,
         mismatch=False,
@@ -214,10 +217,12 @@ def test_acceptance_tear_reproduces_the_base_trajectory_bit_for_bit_under_nomina
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured: the shipped demo adapter (30 cool demos, nominal-curve targets) loses to the scripted "
-    "expert base over the stressed conditions at seed 101 (TeAR 57 % vs base 86 %; it fails hot and T_mod, where "
-    "the closed-loop expert recovers on its own); see docs/results.md. Flips when a stronger adapter or a "
-    "learned base is evaluated",
+    reason="measured: TeAR trained with the paper's recipe on the lift demos (checkpoints/tear_lift_nominal) "
+    "loses to the scripted expert base over the stressed conditions at seed 101 (TeAR 57 % vs base 86 %): it "
+    "fails hot and T_mod, the temperature-only conditions, which none of the paper's training tiers contains "
+    "(they raise T, C and V together); there, offline on its own demonstrations, it undoes the degradation no "
+    "better than no correction and moves commands the base holds still by ~0.27 of a step "
+    "(scripts/adapter_inversion.py; docs/results.md). The base recovers on its own everywhere but stall",
 )
 def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run):
     summary, _ = reduced_run
