@@ -11,7 +11,10 @@ Modes (each runs the episodes of seeds 0..episodes-1 on a cool twin, the expert 
 2. batched: `So101LiftBatch` of n episodes stepped together (`run_expert_batch`), same core;
 3. the local executor with `--workers` spawned processes, each job one batch of the first batch size; also
    net of the workers' start-up (spawning and importing, measured with as many idle jobs), which a long
-   sweep pays once per worker.
+   sweep pays once per worker;
+4. `lerobot-tear eval`'s own job (`episodes.run_block`: world (a), cool, the frozen base behind its guarded
+   identity rectifier) with one seed per job, against jobs of the first batch size, whose seeds it steps
+   together on one `So101LiftBatch`; both must give the same episodes, trajectory hashes included.
 
 Per core: episodes over the CPU time the mode used (this process's, or the workers'); the wall-clock rate
 is printed beside it (on a loaded machine wall time measures the neighbours as much as the code).
@@ -59,6 +62,17 @@ def through_executor(seeds: Sequence[int], batch_size: int, workers: int) -> lis
     return [outcome for outcomes in results.values() for outcome in outcomes]
 
 
+def eval_jobs(seeds: Sequence[int], block: int) -> list[dict]:
+    """The episodes of `lerobot-tear eval` jobs of `block` seeds each (the base in world (a), cool)."""
+    from lerobot_tear.evaluation.episodes import run_block
+
+    return [
+        episode
+        for first in range(0, len(seeds), block)
+        for episode in run_block(world="action", condition="cool", method="base", seeds=seeds[first : first + block])
+    ]
+
+
 def idle() -> None:
     """A job that does nothing: what a worker costs before its first episode (spawn, imports)."""
 
@@ -100,6 +114,8 @@ def main() -> None:
     runs = {"one env at a time": measure(lambda: one_at_a_time(seeds), in_workers=False)}
     for size in sizes:
         runs[f"batch of {size}"] = measure(lambda size=size: batched(seeds, size), in_workers=False)
+    jobs = {f"eval jobs of {block} seed(s)": measure(lambda block=block: eval_jobs(seeds, block), in_workers=False)
+            for block in (1, sizes[0])}  # fmt: skip
     os.sched_setaffinity(0, cores)  # the workers inherit the affinity: give them every core again
     executor = f"local executor, {args.workers} workers x batch of {sizes[0]}"
     runs[executor] = measure(lambda: through_executor(seeds, sizes[0], args.workers), in_workers=True)
@@ -113,6 +129,12 @@ def main() -> None:
     for name, (outcomes, _, _) in runs.items():
         if outcomes != reference:
             raise SystemExit(f"{name}: outcomes differ from one env at a time")
+    episodes = [run[0] for run in jobs.values()]
+    if any(other != episodes[0] for other in episodes[1:]):
+        raise SystemExit("eval jobs: a batched job's episodes differ from one-seed jobs'")
+    if [e["success"] for e in episodes[0]] != [outcome.success for outcome in reference]:
+        raise SystemExit("eval jobs: outcomes differ from one env at a time")
+    runs |= {name: ([], wall, cpu) for name, (_, wall, cpu) in jobs.items()}
     successes = sum(outcome.success for outcome in reference)
     print(f"\n{args.episodes} episodes per mode, {successes} successes in every mode (identical outcomes)\n")
     base_rate = args.episodes / (runs["one env at a time"][2] / 60)

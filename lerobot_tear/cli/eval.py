@@ -4,9 +4,10 @@ docs/results.md.
 
     # The reduced run (one seed, 2 episodes per cell, 2 mismatch curves), a few minutes:
     lerobot-tear eval --quick=true --out=outputs/eval/quick
-    # The paper's protocol only (world a), with every adapter:
-    lerobot-tear eval --worlds='[action]' --tear=checkpoints/tear_lift_demo \\
-        --dr_tear=outputs/train/dr/adapter --no_telemetry=outputs/train/notel/adapter --out=outputs/eval/a
+    # The ACT base and every shipped adapter, both worlds (the run of docs/results.md):
+    lerobot-tear eval --policy.path=checkpoints/act_lift_base --tear=checkpoints/tear_lift_nominal \\
+        --dr_tear=checkpoints/dr_tear_lift --no_telemetry=checkpoints/tear_lift_no_telemetry \\
+        --seeds='[101,202]' --episodes=3 --mismatch=false --out=outputs/eval/act
     # The (α, γmax) and step-scale sweep of TeAR's bounds over the stressed conditions (gain over the base):
     lerobot-tear eval --sweep=true --sweep_alpha='[0.1,0.3,0.5]' --sweep_gamma_max='[0.5,0.75,1.0]' \
         --sweep_step_scale='[0.5,1.0]' --mismatch=false --out=outputs/eval/sweep

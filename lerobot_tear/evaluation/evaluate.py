@@ -11,8 +11,8 @@ Studies (both on the lift env; the base is the scripted `LiftExpert` or a LeRobo
   the nominal curves TeAR was trained on, under hot, T_mod, TC_mod and TCV_mod; the gains TeAR − base and
   TeAR − assumed inverse with 95 % curve-bootstrap intervals.
 
-One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`),
-run by `--executor` (local worker processes by default, or Ray). Every finished job writes itself to
+One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`,
+which steps them together on one batched twin, `So101LiftBatch`, each exactly as it would run alone), run by `--executor` (local worker processes by default, or Ray). Every finished job writes itself to
 `<out>/jobs/` (atomically), so Ctrl-C keeps it and a rerun with the same flags skips it; a job that fails on
 every attempt is named with its traceback and nothing finished is lost. `results.json`, `table.md` and
 `figures/*.png` are rewritten at the end; a few episodes are saved as Rerun recordings in `rrd/`
@@ -68,8 +68,9 @@ class EvalConfig:
     conditions: list[str] = field(default_factory=lambda: list(CONDITIONS))
     # Methods (base, tear, dr_tear, inverse, oracle, mrac, no_telemetry); adapters without a checkpoint are skipped.
     methods: list[str] = field(default_factory=lambda: list(METHODS))
-    # TeAR adapter (nominal-curve targets), a folder `lerobot-tear train` wrote.
-    tear: Path | None = CHECKPOINTS / "tear_lift_demo"
+    # TeAR adapter (nominal-curve targets), a folder `lerobot-tear train` wrote; default the paper's recipe
+    # trained on the lift demonstrations.
+    tear: Path | None = CHECKPOINTS / "tear_lift_nominal"
     # DR-TeAR adapter (randomised curve sets).
     dr_tear: Path | None = None
     # No-telemetry adapter (`lerobot-tear train --adapter.telemetry_inputs=false`).
