@@ -21,11 +21,14 @@ from lerobot_tear.evaluation.conditions import (
     episode_telemetry,
     physical_setting,
 )
+from lerobot_tear.evaluation.episodes import EvalWorld
 from lerobot_tear.evaluation.evaluate import EvalConfig, EvalJobsFailed, plan, run
 from lerobot_tear.evaluation.executor import LocalExecutorConfig
+from lerobot_tear.evaluation.methods import make_rectifier
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.safety import TrialSetupError
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
+from lerobot_tear.paths import CHECKPOINTS
 from lerobot_tear.viz.entities import command_path
 from lerobot_tear.viz.rrd import read_rrd
 
@@ -147,17 +150,50 @@ def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
         run(changed)
 
 
+def test_world_a_degrades_each_arm_joint_by_its_nominal_capacity_which_the_assumed_inverse_undoes():
+    """The eval's chain is consistent: world (a)'s deterministic degradation is each arm joint's nominal
+    capacity (T_mod, 58 °C: ρ_T = 1 − 0.95·(58 − 43)/32 = 0.5546875; C 0.30 and V 1.00 cost nothing), the
+    gripper is spared, and the assumed-model inverse (= TeAR's SFT target) restores an unclipped command."""
+    world = EvalWorld("action", "T_mod")
+    try:
+        telemetry = episode_telemetry("T_mod", 0)
+        degradation = world.degradations([0])[0]
+        capacity = degradation.axis_capacity(telemetry)
+        np.testing.assert_allclose(capacity, [0.5546875] * 5 + [1.0])
+        command = np.array([0.1, -0.3, 0.5, 0.05, -0.2, 0.4])
+        inverse = make_rectifier("inverse", world.curves).rectify(np.zeros(12), command, telemetry)
+        np.testing.assert_allclose(capacity * inverse, command)
+        assert inverse[5] == command[5]
+    finally:
+        world.close()
+
+
+def test_a_block_steps_its_episodes_together_as_each_would_run_alone():
+    """A job steps its seeds on one batched twin; each episode's whole trajectory (hashed every tick) equals
+    that seed's run as a block of one, in world (a) with its degradation noise and in world (b) with a
+    per-episode pre-heated, current-limited, sagging twin (TCV_mod), under a stateful baseline (MRAC)."""
+    for world in ("action", "physical"):
+        kwargs = dict(world=world, condition="TCV_mod", method="mrac", horizon=25)
+        together = evaluate.run_block(seeds=[11, 12, 13], **kwargs)
+        alone = [evaluate.run_block(seeds=[seed], **kwargs)[0] for seed in (11, 12, 13)]
+        assert together == alone, world
+        assert len({episode["trajectory_sha256"] for episode in together}) == 3  # three different episodes
+
+
 # --- acceptance ----------------------------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
 def reduced_run(tmp_path_factory) -> tuple[dict, Path]:
-    """World (a), the paper's protocol, at reduced size: every condition, base and the shipped TeAR adapter,
-    one evaluation seed, one paired episode per condition."""
+    """World (a), the paper's protocol, at reduced size: every condition, the shipped ACT base (LeRobot's
+    `lerobot-train`) and TeAR trained with the paper's recipe on the same demonstrations (nominal-curve
+    targets), one evaluation seed, one paired episode per condition."""
     out = tmp_path_factory.mktemp("eval")
     config = EvalConfig(
+        policy=PolicyConfig(path=CHECKPOINTS / "act_lift_base"),
         worlds=["action"],
         methods=["base", "tear"],
+        tear=CHECKPOINTS / "tear_lift_nominal",
         seeds=[101],
         episodes=1,
         mismatch=False,
@@ -180,14 +216,12 @@ def test_acceptance_tear_reproduces_the_base_trajectory_bit_for_bit_under_nomina
     assert (out / "figures" / "success_action.png").stat().st_size > 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured: the shipped demo adapter (30 cool demos, nominal-curve targets) loses to the scripted "
-    "expert base over the stressed conditions at seed 101 (TeAR 57 % vs base 86 %; it fails hot and T_mod, where "
-    "the closed-loop expert recovers on its own); see docs/results.md. Flips when a stronger adapter or a "
-    "learned base is evaluated",
-)
 def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run):
+    """Measured (docs/results.md): the ACT base lifts no stressed episode of seed 101, TeAR lifts TV_mod's
+    (1/7 = 14 % against 0 %). At 2 seeds x 3 episodes TeAR gains +4.8 pp over the base, bootstrap 95 %
+    interval [-4.8, +14.3]: the sign holds, significance does not, and TV_mod carries it. With the scripted
+    expert as the base TeAR loses (57 % against 86 % at seed 101): the expert recovers on its own and the
+    adapter over-corrects the temperature-only conditions, which its training tiers never contain."""
     summary, _ = reduced_run
     table = summary["table"]["action"]
     base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
@@ -274,7 +308,6 @@ def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
 
 def test_load_adapter_with_other_bounds_keeps_the_weights():
     from lerobot_tear.evaluation.methods import load_adapter
-    from lerobot_tear.paths import CHECKPOINTS
 
     own = load_adapter(CHECKPOINTS / "tear_lift_demo")
     swept = load_adapter(CHECKPOINTS / "tear_lift_demo", alpha=0.1, gamma_max=1.0)
