@@ -48,6 +48,7 @@ from lerobot_tear.gap.fit import Fit, effective_samples, fit
 from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone
 from lerobot_tear.gap.score import PROTECTION_BITS, SCORED_CHANNELS, Scores, score
 from lerobot_tear.gap.split import Block, Split, split_data
+from lerobot_tear.gap.statics import STATIC_CHANNELS, HoldBalance
 from lerobot_tear.servo.calibrated import servo_model_to_dict
 from lerobot_tear.servo.effects import LIBRARY_ORDER
 from lerobot_tear.servo.model import ServoModel
@@ -56,6 +57,8 @@ logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
 TF_CHANNELS = ("current", "voltage", "temperature")
+STATIC_ENGINE = "static_hold"
+"""The engine of effects whose torque shows in a hold's load and current (`lerobot_tear.gap.statics`)."""
 LIKELIHOOD_CHANNELS = CHANNELS
 SHORTLIST_SHARE = 0.3
 """Only candidates whose screening gain is at least this share of the best one's go on to validation."""
@@ -266,6 +269,8 @@ class Analysis:
         self._free_runs: dict[tuple, FreeRun] = {}
         self._tf: dict[str, dict[str, np.ndarray]] = {}
         self._excitation: dict[Candidate, float] = {}
+        self._hold_balance: HoldBalance | None = None
+        self._static: dict[str, dict[str, np.ndarray]] = {}
 
     # --- the run -----------------------------------------------------------------------------------------------
     def run(self) -> GapResult:
@@ -302,7 +307,7 @@ class Analysis:
         accepted, screens, validations = self._select(candidate_list, noise)
         not_testable |= self.failed
         self._step("test gap")
-        gap, test_predictions = self._test_gap()
+        gap, test_predictions = self._test_gap(any(a.candidate.engine == STATIC_ENGINE for a in accepted))
         unexplained = self._unexplained(noise, accepted)
         self._steps.close()
         cost = {"free_running_env_seconds": round(self.replayer.env_seconds, 1),
@@ -321,6 +326,8 @@ class Analysis:
         self.replayer = replace_data(self.replayer, data)
         self._free_runs.clear()
         self._tf.clear()
+        self._hold_balance = None
+        self._static.clear()
 
     # --- replay with caches --------------------------------------------------------------------------------------
     @staticmethod
@@ -343,6 +350,27 @@ class Analysis:
 
     def _scores(self, model: ServoModel, blocks: list[Block]) -> Scores:
         return score(self.data, blocks, self._free_run(model, blocks), self._teacher_forced(model))
+
+    @property
+    def hold_balance(self) -> HoldBalance:
+        if self._hold_balance is None:
+            self._hold_balance = HoldBalance(self.data, self.replayer.twin)
+        return self._hold_balance
+
+    def _static_prediction(self, model: ServoModel) -> dict[str, np.ndarray]:
+        key = self._key(model)
+        if key not in self._static:
+            self._static[key] = self.hold_balance.predict(model)
+        return self._static[key]
+
+    def _static_scores(self, model: ServoModel, blocks: list[Block], data: GapData | None = None) -> Scores:
+        """Load and current of the held rows of `blocks` from the static torque balance (`lerobot_tear.gap.statics`)."""
+        data = data or self.data
+        balance = self.hold_balance if data is self.data else HoldBalance(data, self.replayer.twin)
+        held = balance.rows[:, None]
+        restricted = replace(data, scored={c: m & held if c in STATIC_CHANNELS else m for c, m in data.scored.items()})
+        prediction = self._static_prediction(model) if data is self.data else balance.predict(model)
+        return score(restricted, blocks, teacher_forced=prediction, channels=STATIC_CHANNELS)
 
     # --- 2. conditions -------------------------------------------------------------------------------------------
     def _fit_ambient(self) -> dict:
@@ -449,7 +477,11 @@ class Analysis:
         span = float(np.nanmax(np.ptp(temperature, axis=0))) if temperature.size else 0.0
         for candidate in candidates:
             profile = candidate.profile
-            scored = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and c != "status"]
+            scored = self._fit_channels(candidate, candidate.engine)
+            if candidate.engine == STATIC_ENGINE and not self.hold_balance.rows[self.train_rows].any():
+                not_testable[candidate.effect] = ("the training data have no hold (the whole arm at rest for "
+                                                  "a second): its torque shows in a held load and current")  # fmt: skip
+                continue
             if not scored:
                 not_testable[candidate.label if profile.separate_parameters else candidate.effect] = (
                     f"every channel it changes ({', '.join(candidate.fitted_channels())}) is one the replay cannot "
@@ -585,6 +617,11 @@ class Analysis:
         return screen.fit is None and np.isfinite(screen.train_gain) or screen.fit is not None and np.isfinite(screen.fit.cost)
 
     def _fit_channels(self, candidate: Candidate, engine: str) -> tuple[str, ...]:
+        if engine == STATIC_ENGINE:
+            # predicted from the measured pose and temperature, not free-running: the noise check's verdict on
+            # the free run's load and current does not apply to them
+            return tuple(c for c in candidate.fitted_channels() if c in STATIC_CHANNELS
+                         and any(self.data.is_usable(j, c) for j in self.data.joints))  # fmt: skip
         channels = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and c != "status"]
         if engine == "teacher_forced":
             return tuple(c for c in channels if c in TF_CHANNELS)
@@ -596,8 +633,9 @@ class Analysis:
         channels = self._fit_channels(candidate, engine)
         vector = candidate.vector(model)
         data = self.data
-        if engine == "teacher_forced":
-            rows = np.flatnonzero(self.train_rows)
+        if engine in ("teacher_forced", STATIC_ENGINE):
+            static = engine == STATIC_ENGINE
+            rows = np.flatnonzero(self.train_rows & self.hold_balance.rows if static else self.train_rows)
             if len(rows) > self.settings.max_tf_rows:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
@@ -618,12 +656,15 @@ class Analysis:
                     parts.append(r[:, ok])
                 return np.concatenate(parts, axis=1) if parts else np.zeros((next(iter(prediction.values())).shape[0], 0))
 
+            predict = self.hold_balance.predict if static else self.replayer.teacher_forced
+
             def evaluate(z: np.ndarray) -> np.ndarray:
                 values = vector.from_optimizer(z) if len(vector) else None
-                prediction = self.replayer.teacher_forced(model, vector, values) if len(vector) else self.replayer.teacher_forced(model)
+                prediction = predict(model, vector, values) if len(vector) else predict(model)
                 return residual_of(prediction)
 
-            return evaluate, residual_of(self._teacher_forced(self.model))[0], channels
+            current = self._static_prediction(self.model) if static else self._teacher_forced(self.model)
+            return evaluate, residual_of(current)[0], channels
 
         def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> np.ndarray:
             parts = []
@@ -674,9 +715,9 @@ class Analysis:
         if not channels or base_cost <= 0:
             return Screen(candidate, None, 0.0, 0.0, "no channel to score", self._excitation.get(candidate, 0.0))
         if len(vector):
-            result = fit(evaluate, vector, self._start_values(candidate, model),
-                         grid=7 if engine == "teacher_forced" else 4,
-                         iterations=6 if engine == "teacher_forced" else 0)  # fmt: skip
+            cheap = engine in ("teacher_forced", STATIC_ENGINE)
+            result = fit(evaluate, vector, self._start_values(candidate, model), grid=7 if cheap else 4,
+                         iterations=6 if cheap else 0)  # fmt: skip
             cost = result.cost
         else:
             r = evaluate(np.zeros((1, 0)))[0]
@@ -747,14 +788,20 @@ class Analysis:
                               method=f"model-gap workflow: {candidate.engine.replace('_', '-')} screen, "
                                      "output-error refit on training blocks")  # fmt: skip
         intervals = fitted.intervals if fitted is not None else np.zeros((0, 2))
-        before, after = self._scores(self.model, self.val_blocks), self._scores(model, self.val_blocks)
-        channels = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and after.has(c)]
+        static = candidate.engine == STATIC_ENGINE
+        if static:
+            # a hold's torque is scored where it shows, in the held load and current (`lerobot_tear.gap.statics`)
+            before, after = self._static_scores(self.model, self.val_blocks), self._static_scores(model, self.val_blocks)
+            channels = [c for c in self._fit_channels(candidate, STATIC_ENGINE) if after.has(c)]
+        else:
+            before, after = self._scores(self.model, self.val_blocks), self._scores(model, self.val_blocks)
+            channels = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and after.has(c)]
         nrmse_before = {c: _float(before.nrmse(c)[0]) for c in SCORED_CHANNELS if before.has(c)}
         nrmse_after = {c: _float(after.nrmse(c)[0]) for c in SCORED_CHANNELS if after.has(c)}
         gains = {c: 1.0 - nrmse_after[c] / nrmse_before[c] if nrmse_before[c] > 0 else 0.0 for c in channels}
         cost_before, cost_after = before.cost(channels)[0], after.cost(channels)[0]
         gain = 1.0 - cost_after / cost_before if np.isfinite(cost_after) and cost_before > 0 else -np.inf
-        likelihood_channels = [c for c in LIKELIHOOD_CHANNELS if c not in self.excluded_channels]
+        likelihood_channels = list(channels) if static else [c for c in LIKELIHOOD_CHANNELS if c not in self.excluded_channels]
         samples = max(1, before.samples(likelihood_channels))
         ll_gain = -0.5 * float(after.squared(likelihood_channels, sigma)[0] - before.squared(likelihood_channels, sigma)[0]) / samples
         if not np.isfinite(ll_gain):
@@ -764,7 +811,7 @@ class Analysis:
         # real load sweep a controller gain at its bound cut the load error and multiplied the position's by 40
         worse += [c for c in nrmse_after if c not in gains and c != "status" and nrmse_before.get(c)
                   and nrmse_after[c] > (1 + UNCLAIMED_WORSENING) * nrmse_before[c]]  # fmt: skip
-        change = self._change_in_counts(self.model, model, channels)
+        change = self._change_in_counts(self.model, model, channels, static)
         resolved = bool(change) and max(change.values()) >= MIN_CHANGE_COUNTS
         passed = gain >= self.settings.margin and ll_gain > 0 and not worse and resolved
         if passed:
@@ -783,10 +830,17 @@ class Analysis:
         return Validation(fitted, model, np.asarray(values), np.asarray(intervals), float(gain), float(ll_gain), gains,
                           nrmse_before, nrmse_after, bool(passed), reason)  # fmt: skip
 
-    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str]) -> dict[str, float]:
-        """RMS change of the validation predictions from `before` to `after` per channel, in register counts."""
-        _, old = self._residuals(before, self.val_blocks)
-        _, new = self._residuals(after, self.val_blocks)
+    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str],
+                          static: bool = False) -> dict[str, float]:  # fmt: skip
+        """RMS change of the validation predictions from `before` to `after` per channel, in register counts (of the
+        static torque balance on held rows with `static`)."""
+        if static:
+            rows = np.concatenate([b.rows for b in self.val_blocks])
+            old = {c: v[0][rows] for c, v in self._static_prediction(before).items()}
+            new = {c: v[0][rows] for c, v in self._static_prediction(after).items()}
+        else:
+            _, old = self._residuals(before, self.val_blocks)
+            _, new = self._residuals(after, self.val_blocks)
         out = {}
         for channel in (c for c in channels if c in CHANNELS):
             difference = (new[channel] - old[channel])[np.isfinite(new[channel]) & np.isfinite(old[channel])]
@@ -803,6 +857,7 @@ class Analysis:
                 by_effect[s.candidate.effect] = s
         validated = {s.candidate: v for s, v in results}
         chosen_validation = validated[chosen]
+        regime = profile.separating_regime
         for alias in profile.aliases:
             screen = by_effect.get(alias)
             if screen is None:
@@ -811,23 +866,12 @@ class Analysis:
             if validation is None and screen.fit is not None and screen.train_gain > 0:
                 validation = self._validate(screen, sigma)
                 validations.append((round_, screen.candidate, validation))
-            alias_gain = validation.gain if validation is not None else min(screen.train_gain, 0.0)
-            alias_ll = validation.log_likelihood_gain if validation is not None else 0.0
-            chosen_ll = chosen_validation.log_likelihood_gain
-            # compared by the selection's yardstick, the validation log-likelihood of all channels
-            separable = not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
-            regime = profile.separating_regime or profile_of(alias).separating_regime
-            scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
-            out.append({
-                "alias": alias, "separable": bool(separable), "validation_gain": _round(chosen_validation.gain),
-                "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(screen.train_gain),
-                "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
-                "regime": regime,
-                "verdict": (f"{chosen.effect} explains the validation data where {alias} does not ({scores}); "
-                            f"separated by {regime}")
-                if separable else (f"{chosen.effect} and {alias} explain the validation data about as well ({scores}): "
-                                   f"not separable on this data; record {regime} to tell them apart"),
-            })  # fmt: skip
+            out.append(_alias_entry(chosen, alias, chosen_validation, validation, screen.train_gain,
+                                    regime or profile_of(alias).separating_regime))  # fmt: skip
+        # the same effect with other settings (a payload hung from another joint) is a near-alias too
+        for screen, validation in results:
+            if screen.candidate.effect == chosen.effect and screen.candidate != chosen:
+                out.append(_alias_entry(chosen, screen.candidate.label, chosen_validation, validation, screen.train_gain, regime))
         return out
 
     def _parameters(self, candidate: Candidate, validation: Validation) -> list[dict]:
@@ -852,10 +896,20 @@ class Analysis:
             low, high = np.asarray(provenance.interval_95, dtype=float).reshape(-1, 2)[0]
             scale = value / values[candidate.parameters[0].split(".", 1)[1]] if values[candidate.parameters[0].split(".", 1)[1]] else 0.0
             interval = [_round(low * scale), _round(high * scale)]
-        return {"name": name, "value": _round(value), "unit": unit, "interval_95": interval}
+        derived = {"name": name, "value": _round(value), "unit": unit, "interval_95": interval}
+        if candidate.engine == STATIC_ENGINE and self.hold_balance.rows.any():
+            # what the held load identifies: the torque the payload puts on each measured joint in the held poses
+            # (a weight hung from elbow_flex loads shoulder_lift by its moment arm about shoulder_lift)
+            torque = self.hold_balance.load_torque(self.model) - self.hold_balance.load_torque(self.start)
+            derived["on_measured_joints_nm"] = {
+                joint: _round(float(np.nanmean(torque[:, j]))) for j, joint in enumerate(self.data.joints)
+                if self.data.is_usable(joint, "load")
+            }  # fmt: skip
+        return derived
 
     # --- 8. test gap ---------------------------------------------------------------------------------------------
-    def _test_gap(self) -> tuple[dict, dict]:
+    def _test_gap(self, static: bool = False) -> tuple[dict, dict]:
+        """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance)."""
         blocks = self.test_blocks
         data, replayer = self.original
         start_run, start_tf = replayer.free_run(self.start, blocks), replayer.teacher_forced(self.start)
@@ -865,19 +919,16 @@ class Analysis:
         draws = [rng.integers(0, len(blocks), len(blocks)) for _ in range(self.settings.bootstrap)]
         out = {"blocks": len(blocks), "seconds": round(sum(len(b) for b in blocks) * self.data.period_s, 1),
                "normaliser": "per joint: ‖y − ȳ‖ over the scored rows, at least 3 register counts per sample; pooled over joints",
-               "before": {}, "after": {}, "ratio": {}}  # fmt: skip
-        for channel in SCORED_CHANNELS:
-            if not before.has(channel):
-                continue
-            b0, a0 = _float(before.nrmse(channel)[0]), _float(after.nrmse(channel)[0])
-            boot_b = np.array([before.nrmse(channel, d)[0] for d in draws])
-            boot_a = np.array([after.nrmse(channel, d)[0] for d in draws])
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ratio = boot_a / boot_b
-            out["before"][channel] = {"nrmse": _round(b0), "interval_95": _interval(boot_b)}
-            out["after"][channel] = {"nrmse": _round(a0), "interval_95": _interval(boot_a)}
-            out["ratio"][channel] = {"after_over_before": _round(a0 / b0) if b0 else None, "interval_95": _interval(ratio)}
+               **_gap_table(before, after, SCORED_CHANNELS, draws)}  # fmt: skip
         out["per_block"] = self._per_block(before, after)
+        if static:
+            static_before = self._static_scores(self.start, blocks, data)
+            static_after = self._static_scores(self.model, blocks)
+            out["static_hold"] = {
+                "description": "load and current of the held test rows from the static torque balance at the measured "
+                               "pose (the free-running replay of a hold does not see a held weight)",
+                **_gap_table(static_before, static_after, STATIC_CHANNELS, draws),
+            }  # fmt: skip
         return out, {"blocks": blocks, "before_data": data, "before_run": start_run, "before_tf": start_tf,
                      "after_run": self._free_run(self.model, blocks), "after_tf": self._teacher_forced(self.model)}
 
@@ -960,6 +1011,43 @@ def replace_data(replayer: Replayer, data: GapData, seed: int | None = None) -> 
                      workers=replayer.workers)
     other.progress = replayer.progress
     return other
+
+
+def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, validation: Validation | None,
+                 alias_train_gain: float, regime: str) -> dict:  # fmt: skip
+    """Whether the validation data told `chosen` from its near-alias `alias`, by the selection's yardstick (the
+    validation log-likelihood of all channels)."""
+    alias_gain = validation.gain if validation is not None else min(alias_train_gain, 0.0)
+    alias_ll = validation.log_likelihood_gain if validation is not None else 0.0
+    chosen_ll = chosen_validation.log_likelihood_gain
+    separable = not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
+    scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
+    return {
+        "alias": alias, "separable": bool(separable), "validation_gain": _round(chosen_validation.gain),
+        "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(alias_train_gain),
+        "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
+        "regime": regime,
+        "verdict": (f"{chosen.label} explains the validation data where {alias} does not ({scores}); separated by {regime}")
+        if separable else (f"{chosen.label} and {alias} explain the validation data about as well ({scores}): "
+                           f"not separable on this data; record {regime} to tell them apart"),
+    }  # fmt: skip
+
+
+def _gap_table(before: Scores, after: Scores, channels: tuple[str, ...], draws: list[np.ndarray]) -> dict:
+    """NRMSE before and after per channel with paired block-bootstrap 95 % intervals (the same `draws` for both)."""
+    out: dict[str, dict] = {"before": {}, "after": {}, "ratio": {}}
+    for channel in channels:
+        if not before.has(channel):
+            continue
+        b0, a0 = _float(before.nrmse(channel)[0]), _float(after.nrmse(channel)[0])
+        boot_b = np.array([before.nrmse(channel, d)[0] for d in draws])
+        boot_a = np.array([after.nrmse(channel, d)[0] for d in draws])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = boot_a / boot_b
+        out["before"][channel] = {"nrmse": _round(b0), "interval_95": _interval(boot_b)}
+        out["after"][channel] = {"nrmse": _round(a0), "interval_95": _interval(boot_a)}
+        out["ratio"][channel] = {"after_over_before": _round(a0 / b0) if b0 else None, "interval_95": _interval(ratio)}
+    return out
 
 
 def _spread(blocks: list[Block], count: int) -> list[Block]:

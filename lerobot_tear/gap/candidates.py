@@ -19,6 +19,8 @@ accepted effect's residual against.
 Engines: an effect whose hooks all act on the electrical, supply, thermal or sensing side is screened
 teacher-forced (current, voltage and temperature predicted from the other measurements: milliseconds for
 many candidates); any other is screened free-running on the training blocks its regressor ranks highest.
+A payload is fitted and validated by the static torque balance of the holds ("static_hold",
+`lerobot_tear.gap.statics`): its weight shows in a hold's load and current, not in the hold's motion.
 """
 
 from __future__ import annotations
@@ -232,7 +234,9 @@ PROFILES: dict[str, EffectProfile] = {
                                                "(a gain changes the droop, a delay does not)"),
     "controller_gain": EffectProfile(tracking_error, "tracking error (goal − position) [deg]", aliases=("latency",),
                                      separating_regime="holds under load (droop ∝ 1/gain) against motion"),
-    "payload": EffectProfile(held_load, "held |duty|", parameters=("mass_kg",),
+    "payload": EffectProfile(held_load, "held |duty|", parameters=("mass_kg",), engine="static_hold",
+                             separating_regime="the held load of the joint the weight hangs from and of every joint "
+                                               "between it and the weight",
                              settings=tuple({"joint": j} for j in PITCH_JOINTS),
                              derived=lambda v: ("torque_nm", v["mass_kg"] * 9.81 * v["lever_m"], "N·m")),
     "sensor_bias": EffectProfile(constant, "constant", separate_parameters=True,

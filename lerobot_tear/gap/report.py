@@ -231,11 +231,10 @@ def markdown(contract: dict, paths: dict[str, Path]) -> str:
     lines += ["", f"Unexplained: {contract['unexplained']['description']}.", ""]
     lines += ["## 4. Gap on the untouched test data", "", f"Normaliser: {gap.get('normaliser', '')}.", "",
               "| channel | before | after | after / before |", "|---|---|---|---|"]  # fmt: skip
-    for channel, entry in gap.get("before", {}).items():
-        after, ratio = gap["after"][channel], gap["ratio"][channel]
-        lines.append(f"| {channel} | {_f(entry['nrmse'])} [{_interval(entry['interval_95'])}] | "
-                     f"{_f(after['nrmse'])} [{_interval(after['interval_95'])}] | "
-                     f"{_f(ratio['after_over_before'])} [{_interval(ratio['interval_95'])}] |")  # fmt: skip
+    lines += _gap_rows(gap)
+    if gap.get("static_hold"):
+        lines += ["", f"Held rows, {gap['static_hold']['description']}:", "",
+                  "| channel | before | after | after / before |", "|---|---|---|---|", *_gap_rows(gap["static_hold"])]  # fmt: skip
     lines += ["", f"![residuals before and after]({_relative(paths['figure'], paths['report'])})", ""]
     lines += ["## 5. Where data and model disagree (train + validation, starting model)", ""]
     for where in contract["diagnostics"].get("where", []):
@@ -258,6 +257,17 @@ def markdown(contract: dict, paths: dict[str, Path]) -> str:
               f"Cost: {contract['cost']['wall_s']} s wall, {contract['cost']['free_running_env_seconds']} s of "
               "free-running replay.", ""]  # fmt: skip
     return "\n".join(lines)
+
+
+def _gap_rows(gap: dict) -> list[str]:
+    """Table rows of a gap's before, after and ratio per channel, with their 95 % intervals."""
+    rows = []
+    for channel, entry in gap.get("before", {}).items():
+        after, ratio = gap["after"][channel], gap["ratio"][channel]
+        rows.append(f"| {channel} | {_f(entry['nrmse'])} [{_interval(entry['interval_95'])}] | "
+                    f"{_f(after['nrmse'])} [{_interval(after['interval_95'])}] | "
+                    f"{_f(ratio['after_over_before'])} [{_interval(ratio['interval_95'])}] |")  # fmt: skip
+    return rows
 
 
 def _relative(target: Path, start: Path) -> str:

@@ -162,14 +162,18 @@ def _segments(log: Any, codec: So101Codec, segment_s: float) -> _Segments:
     for e, (first, n) in enumerate(zip(starts, lengths)):
         padded[e, :n] = raw_goal[first : first + n]
         padded[e, n:] = raw_goal[first + n - 1]
-    positions = log.channel("pos")[starts]
-    homing = np.array([codec.bus.calibration[j].homing_offset for j in codec.joints], dtype=float)
-    raw_position = np.array([list(codec.raw_goal(dict(zip(codec.joints, row))).values()) for row in positions], dtype=float)
-    start_q = (raw_position + homing - ENCODER_ZERO) / STEPS_PER_RAD
+    start_q = joint_angles(log.channel("pos")[starts], codec)
     return _Segments(
         starts, lengths, padded, start_q, np.radians(log.channel("vel")[starts]), log.channel("temperature")[starts],
         np.full(len(starts), period), np.arange(len(starts)),
     )
+
+
+def joint_angles(positions: np.ndarray, codec: So101Codec) -> np.ndarray:
+    """MJCF joint angles [rad], [rows, joints], of LeRobot positions [rows, joints] recorded with `codec`'s calibration."""
+    homing = np.array([codec.bus.calibration[j].homing_offset for j in codec.joints], dtype=float)
+    raw_position = np.array([list(codec.raw_goal(dict(zip(codec.joints, row))).values()) for row in positions], dtype=float)
+    return (raw_position + homing - ENCODER_ZERO) / STEPS_PER_RAD
 
 
 def _subset(segments: _Segments, index: np.ndarray) -> _Segments:
