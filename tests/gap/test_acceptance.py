@@ -112,9 +112,7 @@ HIDDEN = [
 """(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
 
 NOT_TESTED_HERE = {
-    "payload": "tried once, open: with --effects=+payload,payload:mass_kg=0.3 (on shoulder_lift) this 5 V session "
-               "overloads the arm (elbow_flex sags ~30°, protection acts) and the workflow named gear_efficiency "
-               "(external_coeff at its 0.9 bound), not payload; a static hold does not identify it (test_hold.py)",
+    "payload": "its torque shows in holds, which this session hardly has: named from a hold in test_statics.py",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
     "backlash": "run once with +backlash,backlash:gap_deg=1.5, open: named alone (validation error −16 %, test "

@@ -86,10 +86,8 @@ def test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_th
 
 
 NOT_RUN_HERE = {
-    "payload": "a static hold does not identify it with this twin: each free-running window restarts from the "
-               "measured, already sagged position, where the gear train's friction holds the joint with or without "
-               "the weight, so the replayed duty is the same (fitted 0 kg, no gain, on this session); "
-               "the identification session with a weight hung is in test_acceptance.py",
+    "payload": "named from a hold's static torque balance in test_statics.py (a 60 s hold of 0.5 kg); this session "
+               "starts from a model that knows the weight",
     "copper_tempco": "not yet run on this session (on the thermal_rc case it was screened and refused: it made "
                      "the current worse on validation data, as it should when nothing is hidden in it)",
     "kt_derating": "not yet run on this session: a 1.2 %/10 K change of the torque constant needs the free-running "
