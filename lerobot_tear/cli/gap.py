@@ -8,7 +8,7 @@ the twin predicts, name the physical effect the model is missing, fit it and sho
     # Another tool's CSV through a column mapping (the public SO-101 load sweep, its loaded arm, which held
     # the upright pose), starting from a twin without the payload it does not know about:
     lerobot-tear gap data/so101_load_sweep/so101_load_sweep_100_500_800g.csv --mapping=so101_load_sweep \\
-        --arm=right --reference_pose=upright --out=outputs/gap_sweep
+        --arm=right --reference_pose=load_sweep --episodes='[1]' --out=outputs/gap_sweep
     # Hide an effect from the starting model (a test: the workflow must name it), or start from an earlier run:
     lerobot-tear gap sag.parquet --effects=-supply_sag --json=outputs/gap.json
     lerobot-tear gap more.parquet --model=outputs/gap/calibrated_model.json
@@ -53,7 +53,7 @@ class GapConfig:
     arm: str | None = None
     # The telemetry log of a LeRobot dataset given as DATA (default: the one a TeAR robot saved beside it).
     telemetry: Path | None = None
-    # The pose the arm held, for logs with relative positions or joints they never report (e.g. upright).
+    # The pose the arm held, for logs with relative positions or joints they never report (e.g. load_sweep).
     reference_pose: str | None = None
     # Operating conditions the logs do not state (default: their metadata, else estimated from the data).
     supply_v: float | None = None
