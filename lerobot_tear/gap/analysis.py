@@ -57,6 +57,8 @@ logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
 TF_CHANNELS = ("current", "voltage", "temperature")
+FREE_RUNNING_GRID = 4
+"""Points across a parameter's bounds a free-running screen evaluates (one batch)."""
 STATIC_ENGINE = "static_hold"
 """The engine of effects whose torque shows in a hold's load and current (`lerobot_tear.gap.statics`)."""
 LIKELIHOOD_CHANNELS = CHANNELS
@@ -716,7 +718,7 @@ class Analysis:
             return Screen(candidate, None, 0.0, 0.0, "no channel to score", self._excitation.get(candidate, 0.0))
         if len(vector):
             cheap = engine in ("teacher_forced", STATIC_ENGINE)
-            result = fit(evaluate, vector, self._start_values(candidate, model), grid=7 if cheap else 4,
+            result = fit(evaluate, vector, self._start_values(candidate, model), grid=7 if cheap else FREE_RUNNING_GRID,
                          iterations=6 if cheap else 0)  # fmt: skip
             cost = result.cost
         else:
@@ -781,7 +783,11 @@ class Analysis:
             # effect are dominated by the motion's own mismatch and bias it, e.g. supply sag at a stall)
             blocks = self._windows(candidate, self.settings.fit_windows)
             evaluate, _, _ = self._evaluator(candidate, model, "free_running", blocks, sigma)
-            fitted = fit(evaluate, vector, values, grid=0, iterations=2)
+            # its first steps reach the screen's neighbouring grid points: the free-running cost has steps (a
+            # backlash, a gain held by friction), and a refit that only looked near the grid point stayed there
+            # (backlash 1.00° against 1.5°; on the load sweep a controller gain of 0.63, the grid point, against
+            # the ~0.5 its droop per duty says)
+            fitted = fit(evaluate, vector, values, grid=0, iterations=4, first_step=1.0 / (FREE_RUNNING_GRID - 1))
             values = fitted.values
         if len(vector):
             vector.set_fitted(values, fitted.intervals, data=[s.name for s in self.data.sources],

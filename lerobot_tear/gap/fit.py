@@ -66,20 +66,23 @@ class _Counter:
         return residuals, np.where(np.isfinite(costs), costs, np.inf)
 
 
-def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, grid: int = 7, iterations: int = 6) -> Fit:
+def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, grid: int = 7, iterations: int = 6,
+        first_step: float | None = None) -> Fit:  # fmt: skip
     """Fit `vector`'s entries from `start` (their own units); see the module docstring. `grid` points per
-    parameter across its bounds (0: none), then `iterations` refinements."""
+    parameter across its bounds (0: none), then `iterations` refinements; for one parameter, the first
+    refinement's step is `first_step` of its range (default: the grid's spacing, 5 % without a grid)."""
     low, high = vector.optimizer_bounds()
     span = high - low
     low, high = low + BOUND_MARGIN * span, high - BOUND_MARGIN * span
     z = np.clip(vector.to_optimizer(np.asarray(start, dtype=float)), low, high)
     run = _Counter(evaluate)
     if len(z) == 1:
-        return _fit_one(run, vector, z, low, high, grid, iterations)
+        return _fit_one(run, vector, z, low, high, grid, iterations, first_step)
     return _fit_several(run, vector, z, low, high, grid, iterations)
 
 
-def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, grid: int, iterations: int) -> Fit:
+def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, grid: int, iterations: int,
+             first_step: float | None = None) -> Fit:  # fmt: skip
     points = [float(z0[0])]
     if grid:
         points += np.linspace(low[0], high[0], grid).tolist()
@@ -94,7 +97,9 @@ def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, 
 
     evaluate(points)
     start_cost = seen[round(points[0], 12)][0]
-    width = (high[0] - low[0]) / (grid - 1) if grid > 1 else 0.05 * (high[0] - low[0])
+    if first_step is None:
+        first_step = 1.0 / (grid - 1) if grid > 1 else 0.05
+    width = first_step * (high[0] - low[0])
     for _ in range(iterations):
         best = min(seen, key=lambda v: seen[v][0])
         evaluate([best + f * width for f in (-1.0, -0.5, 0.5, 1.0)])
