@@ -115,9 +115,10 @@ NOT_TESTED_HERE = {
     "payload": "its torque shows in holds, which this session hardly has: named from a hold in test_statics.py",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "viscous_friction": "not yet run to completion on this session",
-    "backlash": "run once with +backlash,backlash:gap_deg=1.5, open: named alone (validation error −16 %, test "
-                "position NRMSE 0.0077 → 0.0052) but fitted 1.00° against 1.5°: the free-running refit searches "
-                "±0.15° around the screen's coarse grid point (0, 1, 2, 3°), where the cost is stepped",
+    "backlash": "run once with +backlash,backlash:gap_deg=1.5: named alone (validation error −16 %, test "
+                "position NRMSE 0.0077 → 0.0052) but fitted 1.00° against 1.5°, when the free-running refit searched "
+                "only ±0.15° around the screen's grid point (0, 1, 2, 3°) on a stepped cost; the refit's first steps "
+                "now reach the neighbouring grid points (test_fit.py), not yet re-run on this session",
 }
 """Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
 effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
