@@ -27,6 +27,7 @@ import argparse
 import numpy as np
 from scipy.optimize import least_squares
 
+from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
 from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.sim.poses import LOAD_SWEEP_LOGGED, pose
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
@@ -52,11 +53,6 @@ class HoldPredictor:
     def __init__(self) -> None:
         self.twin = So101Twin(TwinConfig(variant="sts3215_c018", supply_v=SUPPLY_V, effects=f"payload:lever_m={LEVER_M}"))
         self.model: ServoModel = self.twin.servos.model
-        effects = self.model.effects.by_name()
-        if float(np.max(effects["gear_efficiency"].external_coeff)) != 0.0:
-            raise ValueError("the edge formula assumes gear_efficiency.external_coeff = 0 (the default)")
-        self.coulomb_nm = float(np.max(effects["coulomb_friction"].base_nm))
-        self.mesh = float(np.max(effects["gear_efficiency"].motor_coeff))
 
     def load_torque(self, q: np.ndarray, payload_kg: float) -> np.ndarray:
         """Gravity plus payload torque [N·m] on each joint with the arm at rest at `q`, the thread tied where
@@ -69,11 +65,10 @@ class HoldPredictor:
         return gravity + twin.servos.external_torque()[0]
 
     def duty(self, torque_nm: np.ndarray, temperature_c: np.ndarray) -> np.ndarray:
-        """Duty holding `torque_nm` at the back-driven edge, |τ_m| = (|τ| − K_c·(1 − K_m))/(1 + K_m), with the
-        load's sign: positive where the load pushes toward higher positions (Present_Load then reads positive,
-        as every loaded joint of the sweep does)."""
-        magnitude = np.maximum(np.abs(torque_nm) - self.coulomb_nm * (1.0 - self.mesh), 0.0) / (1.0 + self.mesh)
-        motor_nm = np.sign(torque_nm) * magnitude
+        """Duty holding `torque_nm` at the back-driven edge (`backdriven_motor_torque`), with the load's sign:
+        positive where the load pushes toward higher positions (Present_Load then reads positive, as every loaded
+        joint of the sweep does)."""
+        motor_nm = np.sign(torque_nm) * backdriven_motor_torque(self.model.effects, torque_nm)
         resistance, kt = self.model.motor_constants(temperature_c)
         return motor_nm * resistance / (kt * SUPPLY_V)
 

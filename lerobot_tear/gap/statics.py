@@ -36,7 +36,7 @@ from lerobot_tear.gap.replay import clone
 from lerobot_tear.gap.score import PROTECTION_BITS
 from lerobot_tear.paths import CALIBRATION
 from lerobot_tear.servo.control_table import PRESENT_LOAD_SIGN
-from lerobot_tear.servo.effects.mechanical import PayloadOutOfReach
+from lerobot_tear.servo.effects.mechanical import PayloadOutOfReach, backdriven_motor_torque
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
 from lerobot_tear.servo.replay import predicted_sensed_current_a, teacher_forced
 from lerobot_tear.servo.vector import ParameterVector
@@ -73,15 +73,6 @@ def held_rows(data: GapData) -> np.ndarray:
         else:
             from_start[i] = still[i] and (i == 0 or episode[i] != episode[i - 1])
     return still & ((rested_s >= SETTLE_S) | from_start)
-
-
-def backdriven_motor_torque(model: ServoModel, load_torque_nm: np.ndarray) -> np.ndarray:
-    """|τ_m| [N·m] that holds `load_torque_nm` at the back-driven edge of `model`'s gear friction (module docstring)."""
-    effects = model.effects.by_name()
-    coulomb = effects["coulomb_friction"].base_nm if effects["coulomb_friction"].enabled else 0.0
-    gear = effects["gear_efficiency"]
-    k_m, k_e = (gear.motor_coeff, gear.external_coeff) if gear.enabled else (0.0, 0.0)
-    return np.maximum(np.abs(load_torque_nm) * (1.0 - k_e) - coulomb * (1.0 - k_m), 0.0) / (1.0 + k_m)
 
 
 class HoldBalance:
@@ -169,7 +160,7 @@ class HoldBalance:
             torque = self.load_torque(m)
             resistance, kt = m.motor_constants(winding)
             voltage = self._voltage[self.rows]
-            duty = np.sign(torque) * backdriven_motor_torque(m, torque) * resistance / (kt * voltage)
+            duty = np.sign(torque) * backdriven_motor_torque(m.effects, torque) * resistance / (kt * voltage)
             # the motor's duty opposes the load: Present_Load = PRESENT_LOAD_SIGN · duty reads with the load's sign
             motor_duty = -duty
             out["load"][k, self.rows] = PRESENT_LOAD_SIGN * motor_duty

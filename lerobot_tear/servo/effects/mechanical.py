@@ -14,6 +14,7 @@ from lerobot_tear.servo.parameter import Parameter
 from lerobot_tear.so101 import PITCH_JOINTS
 
 if TYPE_CHECKING:
+    from lerobot_tear.servo.effects import EffectSet
     from lerobot_tear.servo.model import ServoBank
 
 GRAVITY_M_S2 = 9.81
@@ -287,3 +288,14 @@ class Payload(Effect):
                 force = attachment.weight_n * share
                 torque[env] += arm.point_force_torque(env, attachment.body, attachment.local, force)
         return torque
+
+
+def backdriven_motor_torque(effects: EffectSet, load_torque_nm: np.ndarray) -> np.ndarray:
+    """|τ_m| [N·m] that holds `load_torque_nm` at the back-driven edge of the gear train, where a load that sagged
+    a joint comes to rest: `GearEfficiency`'s friction budget solved for the motor torque at which the load starts
+    to back-drive the motor, |τ_m| = (|τ|·(1 − K_e) − K_c·(1 − K_m)) / (1 + K_m), with `coulomb_friction`'s K_c
+    (zero for an effect switched off)."""
+    coulomb, gear = effects["coulomb_friction"], effects["gear_efficiency"]
+    k_c = coulomb.base_nm if coulomb.enabled else 0.0
+    k_m, k_e = (gear.motor_coeff, gear.external_coeff) if gear.enabled else (0.0, 0.0)
+    return np.maximum(np.abs(load_torque_nm) * (1.0 - k_e) - k_c * (1.0 - k_m), 0.0) / (1.0 + k_m)
