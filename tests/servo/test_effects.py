@@ -1,8 +1,10 @@
 """The effect library: stable names, nominal defaults, and the --effects spec language."""
 
+import numpy as np
 import pytest
 
 from lerobot_tear.servo.effects import EffectSet, EffectSpecError
+from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
 
 STABLE_NAMES = (
     "supply_sag", "copper_tempco", "kt_derating", "thermal_rc", "thermal_coupling", "ambient_drift",
@@ -63,3 +65,13 @@ def test_spec_and_dict_forms_round_trip():
     rebuilt = EffectSet()
     rebuilt.apply(effects.to_dict())
     assert rebuilt.to_dict() == effects.to_dict()
+
+
+def test_the_backdriven_edge_holds_a_load_with_less_motor_torque_than_the_load():
+    """|τ_m| = (|τ|·(1 − K_e) − K_c·(1 − K_m))/(1 + K_m), here by hand with K_c 0.05, K_m 0.4, K_e 0.1."""
+    effects = EffectSet()
+    effects.apply({"coulomb_friction": {"base_nm": 0.05}, "gear_efficiency": {"motor_coeff": 0.4, "external_coeff": 0.1}})
+    held = backdriven_motor_torque(effects, np.array([1.0, -1.0, 0.02]))
+    assert held == pytest.approx([(0.9 - 0.03) / 1.4, (0.9 - 0.03) / 1.4, 0.0])  # 0.621 N·m; friction alone holds 0.02
+    effects.apply({"gear_efficiency": {"enabled": False}, "coulomb_friction": {"enabled": False}})
+    assert backdriven_motor_torque(effects, np.array([1.0])) == pytest.approx([1.0])
