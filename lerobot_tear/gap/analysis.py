@@ -365,11 +365,13 @@ class Analysis:
             self._static[key] = self.hold_balance.predict(model)
         return self._static[key]
 
-    def _static_scores(self, model: ServoModel, blocks: list[Block], data: GapData | None = None) -> Scores:
-        """Load and current of the held rows of `blocks` from the static torque balance (`lerobot_tear.gap.statics`)."""
+    def _static_scores(self, model: ServoModel, blocks: list[Block], data: GapData | None = None, *,
+                       reach: ServoModel | None = None) -> Scores:  # fmt: skip
+        """Load and current of the held rows of `blocks` from the static torque balance (`lerobot_tear.gap.statics`),
+        on the rows whose pose offers `reach`'s payload its lever (the same rows for a before and an after)."""
         data = data or self.data
         balance = self.hold_balance if data is self.data else HoldBalance(data, self.replayer.twin)
-        held = balance.rows[:, None]
+        held = balance.reachable(reach or model)[:, None]
         restricted = replace(data, scored={c: m & held if c in STATIC_CHANNELS else m for c, m in data.scored.items()})
         prediction = self._static_prediction(model) if data is self.data else balance.predict(model)
         return score(restricted, blocks, teacher_forced=prediction, channels=STATIC_CHANNELS)
@@ -637,7 +639,7 @@ class Analysis:
         data = self.data
         if engine in ("teacher_forced", STATIC_ENGINE):
             static = engine == STATIC_ENGINE
-            rows = np.flatnonzero(self.train_rows & self.hold_balance.rows if static else self.train_rows)
+            rows = np.flatnonzero(self.train_rows & self.hold_balance.reachable(model) if static else self.train_rows)
             if len(rows) > self.settings.max_tf_rows:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
@@ -797,7 +799,8 @@ class Analysis:
         static = candidate.engine == STATIC_ENGINE
         if static:
             # a hold's torque is scored where it shows, in the held load and current (`lerobot_tear.gap.statics`)
-            before, after = self._static_scores(self.model, self.val_blocks), self._static_scores(model, self.val_blocks)
+            before = self._static_scores(self.model, self.val_blocks, reach=model)
+            after = self._static_scores(model, self.val_blocks)
             channels = [c for c in self._fit_channels(candidate, STATIC_ENGINE) if after.has(c)]
         else:
             before, after = self._scores(self.model, self.val_blocks), self._scores(model, self.val_blocks)
@@ -842,6 +845,7 @@ class Analysis:
         static torque balance on held rows with `static`)."""
         if static:
             rows = np.concatenate([b.rows for b in self.val_blocks])
+            rows = rows[self.hold_balance.reachable(after)[rows]]
             old = {c: v[0][rows] for c, v in self._static_prediction(before).items()}
             new = {c: v[0][rows] for c, v in self._static_prediction(after).items()}
         else:
@@ -928,7 +932,7 @@ class Analysis:
                **_gap_table(before, after, SCORED_CHANNELS, draws)}  # fmt: skip
         out["per_block"] = self._per_block(before, after)
         if static:
-            static_before = self._static_scores(self.start, blocks, data)
+            static_before = self._static_scores(self.start, blocks, data, reach=self.model)
             static_after = self._static_scores(self.model, blocks)
             out["static_hold"] = {
                 "description": "load and current of the held test rows from the static torque balance at the measured "

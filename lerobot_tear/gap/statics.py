@@ -133,6 +133,15 @@ class HoldBalance:
             self._unit_payload[key] = out
         return self._unit_payload[key]
 
+    def reachable(self, model: ServoModel) -> np.ndarray:
+        """[rows] bool: the held rows whose pose offers `model`'s payload its lever (all held rows without one)."""
+        out = self.rows.copy()
+        payload = model.effects["payload"]
+        if payload.enabled and self.rows.any():
+            unit = self.unit_payload(payload.joint, float(np.mean(payload.lever_m)))
+            out[self.rows] = np.isfinite(unit).all(axis=1)[self._pose_of_row]
+        return out
+
     def load_torque(self, model: ServoModel) -> np.ndarray:
         """[held rows, joints] gravity plus the enabled payload's torque under `model`."""
         torque = self.gravity()
