@@ -973,7 +973,7 @@ class Analysis:
         if not items:
             description = "none: the remaining validation residual is at the replay's noise floor in every channel"
         else:
-            head = "no further named effect; remaining residual is unexplained: " if True else ""
+            head = "no further named effect; remaining residual is unexplained: "
             parts = []
             for item in items[:4]:
                 structure = "; ".join(item["structure"]) or "no simple structure"
