@@ -23,10 +23,13 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
+from lerobot_tear.servo.kernel import jit
 from lerobot_tear.servo.model import ServoBank
+from lerobot_tear.sim.batch_arrays import BatchArray
 
 DIVERGENCE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 """MuJoCo warnings that mean a state blew up (MuJoCo then resets that MjData by itself)."""
+_DIVERGENCE_ROWS = np.array([int(w) for w in DIVERGENCE_WARNINGS])
 
 
 class SimulationDiverged(RuntimeError):
@@ -69,19 +72,25 @@ class ServoCoupling:
         self.dofs = _index([int(model.jnt_dofadr[j]) for j in joint_ids])
         self.actuators = _index([_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators])
         self._dof_list = np.arange(model.nv)[self.dofs]
-        self._arrays = [
-            (data.qpos, data.qvel, data.qfrc_bias, data.qfrc_constraint, data.ctrl, data.qfrc_applied) for data in self.datas
-        ]
-        """Each MjData's arrays the coupling reads and writes: MuJoCo's arrays live as long as their MjData, and
-        fetching one from the bindings costs about as much as the arithmetic done on it."""
-        self._dof_frictionloss, self._dof_damping = model.dof_frictionloss, model.dof_damping
-        self._dof_ids = self._dof_list.tolist()
+        # Every environment's MjData arrays the coupling reads and writes, each gathered or scattered for the whole
+        # batch in one compiled call (MuJoCo never moves them; `batch_arrays`).
+        self._qpos_at, self._qvel_at = BatchArray([d.qpos for d in self.datas]), BatchArray([d.qvel for d in self.datas])
+        self._bias_at = BatchArray([d.qfrc_bias for d in self.datas])
+        self._ctrl_at, self._applied_at = BatchArray([d.ctrl for d in self.datas]), BatchArray([d.qfrc_applied for d in self.datas])
+        self._qpos_index = self._qpos_at.index(np.arange(model.nq)[self.qpos])
+        self._dof_index = self._qvel_at.index(self._dof_list)
+        self._actuator_index = self._ctrl_at.index(np.arange(model.nu)[self.actuators])
+        self._constraints = [data.qfrc_constraint for data in self.datas]
         shape = bank.shape
         self._q, self._qd, self._load = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-        self._constraint = np.zeros(shape)
-        self._friction_rows = np.zeros(shape)
         self._frictionloss = np.zeros(shape)
         self._damping = np.zeros(shape)
+        # Each arm's friction and damping, written into the shared model before that arm's physics step: through
+        # views of the model's rows when the servo dofs are consecutive (~150 ns a write instead of ~400).
+        self._dof_frictionloss, self._dof_damping = model.dof_frictionloss, model.dof_damping
+        consecutive = isinstance(self.dofs, slice)
+        self._model_rows = (model.dof_frictionloss[self.dofs], model.dof_damping[self.dofs]) if consecutive else None
+        self._arm_rows = list(zip(self._frictionloss, self._damping))
         self._phase = 0
         self.steps_taken = 0
         """Physics steps taken since the coupling was built (a stamp for the instant a sample reads)."""
@@ -93,11 +102,8 @@ class ServoCoupling:
     def joint_state(self) -> tuple[float, np.ndarray, np.ndarray]:
         """A stamp of this instant (physics steps taken) and every environment's joint angles and speeds now
         [n_envs, n_servos] (what a sensor sample reads between two servo updates)."""
-        q, qd = np.empty(self.bank.shape), np.empty(self.bank.shape)
-        qpos, dofs = self.qpos, self.dofs
-        for k, (data_qpos, data_qvel, *_) in enumerate(self._arrays):
-            q[k], qd[k] = data_qpos[qpos], data_qvel[dofs]
-        return self.stamp(), q, qd
+        q = self._qpos_at.gather(self._qpos_index, np.empty(self.bank.shape))
+        return self.stamp(), q, self._qvel_at.gather(self._dof_index, np.empty(self.bank.shape))
 
     def stamp(self) -> float:
         """The stamp `joint_state` returns now."""
@@ -112,16 +118,18 @@ class ServoCoupling:
         """Advance every environment by `n` physics steps."""
         model, datas, dofs = self.model, self.datas, self.dofs
         batch = len(datas) > 1
-        frictionloss, damping = self._frictionloss, self._damping
-        model_frictionloss, model_damping = self._dof_frictionloss, self._dof_damping
+        arms = list(zip(datas, self._arm_rows))
+        # where each arm's friction and damping go in the shared model: into the rows' views, or by index
+        rows = self._model_rows
+        model_frictionloss, model_damping, where = (*rows, ...) if rows else (self._dof_frictionloss, self._dof_damping, dofs)
         for _ in range(n):
             if self._phase == 0:
                 self._update()
             self._phase = (self._phase + 1) % self.servo_steps
             if batch:  # one model, each arm's own friction: write it before that arm's step
-                for k, data in enumerate(datas):
-                    model_frictionloss[dofs] = frictionloss[k]
-                    model_damping[dofs] = damping[k]
+                for data, (frictionloss, damping) in arms:
+                    model_frictionloss[where] = frictionloss
+                    model_damping[where] = damping
                     mujoco.mj_step(model, data)
             else:
                 mujoco.mj_step(model, datas[0])
@@ -130,8 +138,7 @@ class ServoCoupling:
     def check_divergence(self) -> np.ndarray:
         """Mark environments MuJoCo reported diverging (it resets such a state by itself); returns `diverged`."""
         for k, data in enumerate(self.datas):
-            warnings = data.warning
-            if not self.diverged[k] and any(warnings[w].number for w in DIVERGENCE_WARNINGS):
+            if not self.diverged[k] and data.warning.number[_DIVERGENCE_ROWS].any():  # one read of every count
                 self.diverged[k] = True
         return self.diverged
 
@@ -141,15 +148,15 @@ class ServoCoupling:
 
     def _update(self) -> None:
         """One servo update: read the joints, step the bank over the interval, hand its output to MuJoCo."""
-        model, datas, bank = self.model, self.datas, self.bank
-        qpos, dofs, actuators = self.qpos, self.dofs, self.actuators
-        q, qd, load, constraint = self._q, self._qd, self._load, self._constraint
+        model, datas, bank, dofs = self.model, self.datas, self.bank, self.dofs
+        q, qd, load = self._q, self._qd, self._load
         bank.sync()
-        for k, (data, (data_qpos, data_qvel, bias, data_constraint, _, _)) in enumerate(zip(datas, self._arrays)):
-            q[k], qd[k], load[k] = data_qpos[qpos], data_qvel[dofs], bias[dofs]
-            constraint[k] = data_constraint[dofs]
-            constraint[k] -= self._friction_force(data, k)
-        np.subtract(load, constraint, out=load)  # contacts and limits push on the gears like gravity does
+        self._qpos_at.gather(self._qpos_index, q)
+        self._qvel_at.gather(self._dof_index, qd)
+        self._bias_at.gather(self._dof_index, load)
+        dof_list = self._dof_list
+        for k, data in enumerate(datas):  # contacts and limits push on the gears like gravity does
+            subtract_constraint_load(load[k], self._constraints[k], dof_list, data.efc_id, data.efc_force, data.ne, data.nf)
         bank.q, bank.qd = q.copy(), qd.copy()  # what effects that push on the joints see
         pushing = bank.pushes_on_joints
         if pushing:
@@ -160,29 +167,29 @@ class ServoCoupling:
         ctrl = drive.torque_nm + slope * bank.qd
         np.add(drive.damping_nm_s_per_rad, slope, out=self._damping)
         self._frictionloss[:] = drive.friction_nm
-        for k, (_, _, _, _, data_ctrl, applied) in enumerate(self._arrays):
-            data_ctrl[actuators] = ctrl[k]
-            if pushing:
-                applied[dofs] = external[k]
+        self._ctrl_at.scatter(self._actuator_index, ctrl)
+        if pushing:
+            self._applied_at.scatter(self._dof_index, external)
         if len(datas) == 1:
             self._dof_frictionloss[dofs] = self._frictionloss[0]
             self._dof_damping[dofs] = self._damping[0]
 
-    def _friction_force(self, data: mujoco.MjData, k: int) -> np.ndarray:
-        """The dof friction-loss part of `qfrc_constraint` on the servo joints (MuJoCo orders its constraint rows
-        equality, dof friction, ...; with every servo joint frictional they are one contiguous block)."""
-        friction = self._friction_rows[k]
-        start, count = int(data.ne), int(data.nf)
-        ids = data.efc_id[start : start + count]
-        if count == len(self._dof_list) and ids.tolist() == self._dof_ids:
-            friction[:] = data.efc_force[start : start + count]
-        else:
-            friction[:] = 0.0
-            for row, dof in zip(range(start, start + count), ids):
-                hits = np.flatnonzero(self._dof_list == dof)
-                if hits.size:
-                    friction[hits[0]] += data.efc_force[row]
-        return friction
+
+
+@jit
+def subtract_constraint_load(
+    load: np.ndarray, constraint: np.ndarray, dofs: np.ndarray, efc_id: np.ndarray, efc_force: np.ndarray, ne: int, nf: int
+) -> None:  # fmt: skip
+    """`load[j] -= qfrc_constraint[dofs[j]] - friction[j]`: what contacts and limits put on each servo's gears, the
+    constraint force less its dof friction-loss rows' (MuJoCo orders its rows equality, friction, ...; row r of
+    the friction block acts on dof `efc_id[r]`)."""
+    for j in range(dofs.size):
+        friction, rows = 0.0, 0
+        for row in range(ne, ne + nf):
+            if efc_id[row] == dofs[j]:
+                friction = efc_force[row] if rows == 0 else friction + efc_force[row]
+                rows += 1
+        load[j] -= constraint[dofs[j]] - friction
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
