@@ -25,7 +25,7 @@ import numpy as np
 
 from lerobot_tear.servo.kernel import jit
 from lerobot_tear.servo.model import ServoBank
-from lerobot_tear.sim.batch_arrays import BatchArray
+from lerobot_tear.sim.batch_arrays import BatchArray, gather, scatter
 
 DIVERGENCE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 """MuJoCo warnings that mean a state blew up (MuJoCo then resets that MjData by itself)."""
@@ -151,9 +151,9 @@ class ServoCoupling:
         model, datas, bank, dofs = self.model, self.datas, self.bank, self.dofs
         q, qd, load = self._q, self._qd, self._load
         bank.sync()
-        self._qpos_at.gather(self._qpos_index, q)
-        self._qvel_at.gather(self._dof_index, qd)
-        self._bias_at.gather(self._dof_index, load)
+        qpos_at, qvel_at, bias_at = self._qpos_at, self._qvel_at, self._bias_at
+        read_joints(qpos_at.addresses, qvel_at.addresses, bias_at.addresses, qpos_at.size, qvel_at.size,
+                    self._qpos_index, self._dof_index, q, qd, load)  # fmt: skip
         dof_list = self._dof_list
         for k, data in enumerate(datas):  # contacts and limits push on the gears like gravity does
             subtract_constraint_load(load[k], self._constraints[k], dof_list, data.efc_id, data.efc_force, data.ne, data.nf)
@@ -167,13 +167,36 @@ class ServoCoupling:
         ctrl = drive.torque_nm + slope * bank.qd
         np.add(drive.damping_nm_s_per_rad, slope, out=self._damping)
         self._frictionloss[:] = drive.friction_nm
-        self._ctrl_at.scatter(self._actuator_index, ctrl)
-        if pushing:
-            self._applied_at.scatter(self._dof_index, external)
+        ctrl_at, applied_at = self._ctrl_at, self._applied_at
+        write_drive(ctrl_at.addresses, applied_at.addresses, ctrl_at.size, applied_at.size, self._actuator_index,
+                    self._dof_index, ctrl, external if pushing else ctrl, pushing)  # fmt: skip
         if len(datas) == 1:
             self._dof_frictionloss[dofs] = self._frictionloss[0]
             self._dof_damping[dofs] = self._damping[0]
 
+
+
+@jit
+def read_joints(
+    qpos_at: np.ndarray, qvel_at: np.ndarray, bias_at: np.ndarray, nq: int, nv: int, qpos_index: np.ndarray,
+    dof_index: np.ndarray, q: np.ndarray, qd: np.ndarray, load: np.ndarray,
+) -> None:  # fmt: skip
+    """Every arm's servo joint angles, speeds and bias forces (`batch_arrays.gather` of each), in one call."""
+    gather(qpos_at, nq, qpos_index, q)
+    gather(qvel_at, nv, dof_index, qd)
+    gather(bias_at, nv, dof_index, load)
+
+
+@jit
+def write_drive(
+    ctrl_at: np.ndarray, applied_at: np.ndarray, nu: int, nv: int, actuator_index: np.ndarray, dof_index: np.ndarray,
+    ctrl: np.ndarray, external: np.ndarray, pushing: bool,
+) -> None:  # fmt: skip
+    """Every arm's motor torques into `ctrl` and, when effects push on the joints, their torques into
+    `qfrc_applied` (`batch_arrays.scatter` of each), in one call."""
+    scatter(ctrl_at, nu, actuator_index, ctrl)
+    if pushing:
+        scatter(applied_at, nv, dof_index, external)
 
 
 @jit

@@ -31,7 +31,6 @@ from lerobot_tear.servo.effects.mechanical import Payload, PayloadOutOfReach
 from lerobot_tear.servo.model import OperatingConditions, ServoBank, ServoModel
 from lerobot_tear.servo.variant import DEFAULT_VARIANT, load_variant
 from lerobot_tear.sim import limits
-from lerobot_tear.sim.batch_arrays import BatchArray
 from lerobot_tear.sim.coupling import ServoCoupling, SimulationDiverged, _index
 from lerobot_tear.sim.kinematics import TCP_SITE
 from lerobot_tear.sim.scene import scene_info
@@ -364,8 +363,6 @@ class _TwinArm:
         self._twin = twin
         self._tcp = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_SITE, TCP_SITE)
         self._zeros = np.zeros(3)
-        self._xpos = BatchArray([data.xpos.reshape(-1) for data in twin.datas])
-        self._xmat = BatchArray([data.xmat.reshape(-1) for data in twin.datas])
 
     def chain_points(self, env: int, joint: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
         model, data = self._twin.model, self._twin.datas[env]
@@ -378,15 +375,10 @@ class _TwinArm:
         data = self._twin.datas[env]
         return data.xmat[body].reshape(3, 3).T @ (world - data.xpos[body])
 
-    def point_force_torques(self, envs: np.ndarray, bodies: np.ndarray, local: np.ndarray, force: np.ndarray) -> np.ndarray:
+    def point_force_torque(self, env: int, body: int, local: np.ndarray, force: np.ndarray) -> np.ndarray:
         twin = self._twin
-        model, datas = twin.model, twin.datas
-        # each body's position and orientation in one compiled gather per array (`batch_arrays`); the stacked
-        # matmul gives the bits of the per-arm `rotation @ local` it replaced (the pinned scenarios check it)
-        position = self._xpos.gather(3 * bodies[:, None] + np.arange(3), np.empty((len(envs), 3)), envs)
-        rotation = self._xmat.gather(9 * bodies[:, None] + np.arange(9), np.empty((len(envs), 9)), envs)
-        world = position + np.matmul(rotation.reshape(-1, 3, 3), local[:, :, None])[:, :, 0]
-        torque = np.zeros((len(envs), model.nv))
-        for k, (env, body) in enumerate(zip(envs.tolist(), bodies.tolist())):
-            mujoco.mj_applyFT(model, datas[env], force[k], self._zeros, world[k], body, torque[k])
-        return torque[:, twin._dofs]
+        data = twin.datas[env]
+        world = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
+        torque = np.zeros(twin.model.nv)
+        mujoco.mj_applyFT(twin.model, data, force, self._zeros, world, body, torque)
+        return torque[twin._dofs]

@@ -199,9 +199,15 @@ class ArmKinematics(Protocol):
     def to_local(self, env: int, body: int, world: np.ndarray) -> np.ndarray:
         """A world point in the frame of `body`."""
 
-    def point_force_torques(self, envs: np.ndarray, bodies: np.ndarray, local: np.ndarray, force: np.ndarray) -> np.ndarray:
-        """Joint torques [N·m, len(envs) × n_servos]: in each environment `envs[i]`, of a world-frame force
-        `force[i]` [N] acting at the point `local[i]` fixed in body `bodies[i]`."""
+    def point_force_torque(self, env: int, body: int, local: np.ndarray, force: np.ndarray) -> np.ndarray:
+        """Joint torques [N·m, one per servo] of a world-frame force [N] acting at a point fixed in `body`."""
+
+
+@dataclass
+class _Attachment:
+    body: int
+    local: np.ndarray
+    weight_n: np.ndarray
 
 
 @Effect.register_subclass("payload")
@@ -232,17 +238,12 @@ class Payload(Effect):
         state, n_envs = bank.state(self), bank.shape[0]
         state.share = np.ones(n_envs)
         """How much of the weight hangs on each environment's arm (scenarios ramp it)."""
-        state.body = np.full(n_envs, -1)
-        """The body each arm's thread is tied to (-1: not tied)."""
-        state.local = np.zeros((n_envs, 3))
-        """Where on that body [m, body frame]."""
-        state.weight_n = np.zeros((n_envs, 3))
-        """The payload's weight [N, world frame]."""
+        state.attached = [None] * n_envs
         state.next_try_s = np.zeros(n_envs)
 
     def reset_env(self, bank: ServoBank, env: int) -> None:
         state = bank.state(self)
-        state.body[env] = -1
+        state.attached[env] = None
         state.next_try_s[env] = bank.time_s
 
     def attach(self, bank: ServoBank, env: int = 0) -> None:
@@ -260,8 +261,7 @@ class Payload(Effect):
             if min(lever_start, lever_stop) <= lever <= max(lever_start, lever_stop):
                 fraction = (lever - lever_start) / (lever_stop - lever_start or 1.0)
                 world = start + fraction * (stop - start)
-                state = bank.state(self)
-                state.body[env], state.local[env], state.weight_n[env] = body, arm.to_local(env, body, world), mass * bank.gravity
+                bank.state(self).attached[env] = _Attachment(body, arm.to_local(env, body, world), mass * bank.gravity)
                 return
         raise PayloadOutOfReach(
             f"payload.lever_m={lever} m is out of reach: in this pose the arm spans moment arms of "
@@ -269,21 +269,21 @@ class Payload(Effect):
         )
 
     def attached(self, bank: ServoBank, env: int = 0) -> bool:
-        return bool(bank.state(self).body[env] >= 0)
+        return bank.state(self).attached[env] is not None
 
     def external_torque(self, torque: np.ndarray, bank: ServoBank) -> np.ndarray:
         arm, state = bank.arm, bank.state(self)
         if arm is None:
             return torque
-        untied = (state.body < 0) & (state.share > 0.0)
-        if untied.any():  # tie it by itself once the pose offers the lever (the folded home pose may not)
-            for env in np.flatnonzero(untied & (bank.time_s >= state.next_try_s)):
-                try:
-                    self.attach(bank, int(env))
+        for env, attachment in enumerate(state.attached):
+            share = state.share[env]
+            if attachment is None and share > 0.0 and bank.time_s >= state.next_try_s[env]:
+                try:  # tie it by itself once the pose offers the lever (the folded home pose may not)
+                    self.attach(bank, env)
                 except PayloadOutOfReach:
                     state.next_try_s[env] = bank.time_s + self.retry_s
-        hanging = np.flatnonzero((state.body >= 0) & (state.share != 0.0))
-        if hanging.size:  # every arm's weight in one go
-            force = state.weight_n[hanging] * state.share[hanging, None]
-            torque[hanging] += arm.point_force_torques(hanging, state.body[hanging], state.local[hanging], force)
+                attachment = state.attached[env]
+            if attachment is not None and share != 0.0:
+                force = attachment.weight_n * share
+                torque[env] += arm.point_force_torque(env, attachment.body, attachment.local, force)
         return torque
