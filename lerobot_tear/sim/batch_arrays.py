@@ -24,11 +24,11 @@ from lerobot_tear.servo.kernel import jit
 
 
 @intrinsic
-def _float64_pointer(typingctx, address):  # noqa: ARG001 (numba's intrinsic signature)
+def _float64_pointer(typingctx, address):
     """The float64 pointer at integer `address` (numba has no cast from an integer to a pointer)."""
     signature = types.CPointer(types.float64)(types.intp)
 
-    def codegen(context, builder, sig, args):  # noqa: ARG001
+    def codegen(context, builder, sig, args):
         return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
 
     return signature, codegen
