@@ -363,6 +363,8 @@ class _TwinArm:
         self._twin = twin
         self._tcp = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_SITE, TCP_SITE)
         self._zeros = np.zeros(3)
+        self._frames = [(data.xpos, data.xmat.reshape(-1, 3, 3)) for data in twin.datas]
+        """Each environment's body positions and orientations (views: fetching them costs ~0.5 µs a time)."""
 
     def chain_points(self, env: int, joint: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
         model, data = self._twin.model, self._twin.datas[env]
@@ -377,8 +379,8 @@ class _TwinArm:
 
     def point_force_torque(self, env: int, body: int, local: np.ndarray, force: np.ndarray) -> np.ndarray:
         twin = self._twin
-        data = twin.datas[env]
-        world = data.xpos[body] + data.xmat[body].reshape(3, 3) @ local
+        xpos, xmat = self._frames[env]
+        world = xpos[body] + xmat[body] @ local
         torque = np.zeros(twin.model.nv)
-        mujoco.mj_applyFT(twin.model, data, force, self._zeros, world, body, torque)
+        mujoco.mj_applyFT(twin.model, twin.datas[env], force, self._zeros, world, body, torque)
         return torque[twin._dofs]
