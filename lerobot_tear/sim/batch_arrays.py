@@ -9,18 +9,25 @@ environment in one call. Only plain copies: the numbers are the ones Python inde
 
 Arrays MuJoCo reallocates every step (the `efc_*` rows of the constraint solver, sized by the active
 constraints) must not be read this way; read them from the `MjData` at the time.
+
+The coupling's compiled functions inline `gather` and `scatter` from this file, which numba's cache does not
+track (numba/numba#1833), so, as for the servo package, the sim package's cached machine code is dropped
+whenever one of its sources changed (`drop_stale_caches`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numba
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
 
-from lerobot_tear.servo.kernel import jit
+from lerobot_tear.servo.kernel import drop_stale_caches, jit
+
+drop_stale_caches(Path(__file__).parent)
 
 
 @intrinsic
