@@ -24,6 +24,7 @@ from lerobot_tear.servo.effects import electrical, firmware, mechanical, sensing
 from lerobot_tear.servo.effects.electrical import BackEmf, CopperTempco, CurrentLimit, KtDerating, SupplySag
 from lerobot_tear.servo.effects.firmware import ControllerGain, DeadZone, OverloadProtection, overload_step
 from lerobot_tear.servo.effects.mechanical import (
+    Backlash,
     CoulombFriction,
     GearEfficiency,
     ThermalFriction,
@@ -56,6 +57,8 @@ dead_zone_duty, scaled_gain = firmware.dead_zone_duty.scalar, firmware.scaled_ga
 added_friction = mechanical.added_friction.scalar
 gear_mesh_friction = mechanical.gear_mesh_friction.scalar
 grease_scaled = mechanical.grease_scaled.scalar
+backlash_side, backlash_offset = mechanical.backlash_side.scalar, mechanical.backlash_offset.scalar
+backlash_free_speed = mechanical.backlash_free_speed.scalar
 biased_encoder = sensing.biased_encoder.scalar
 added_friction_heat = thermal.added_friction_heat.scalar
 drifted_ambient = thermal.drifted_ambient.scalar
@@ -63,7 +66,7 @@ drifted_ambient = thermal.drifted_ambient.scalar
 # Parameter rows of `CompiledStep.params` ([N_PARAMS, n_envs, n_servos]).
 (P_SUPPLY_R, P_COPPER_ALPHA, P_KT_BETA, P_DRIFT_RATE, P_VISCOUS_B, P_COULOMB, P_GREASE_BETA, P_MESH_MOTOR,
  P_MESH_EXTERNAL, P_P_SCALE, P_BIAS_DEG, P_R25, P_KT25, P_KE25, P_IDLE_A, P_C_WINDING, P_R_WINDING_CASE,
- P_C_CASE, P_R_CASE_AMBIENT, N_PARAMS) = range(20)  # fmt: skip
+ P_C_CASE, P_R_CASE_AMBIENT, P_HALF_GAP, P_ARMATURE, N_PARAMS) = range(22)  # fmt: skip
 COMPILED_EFFECTS: dict[type[Effect], dict[str, int]] = {
     SupplySag: {"r_ohm": P_SUPPLY_R},
     CopperTempco: {"alpha_per_k": P_COPPER_ALPHA},
@@ -80,19 +83,20 @@ COMPILED_EFFECTS: dict[type[Effect], dict[str, int]] = {
     SensorBias: {"position_deg": P_BIAS_DEG},
     GearEfficiency: {"motor_coeff": P_MESH_MOTOR, "external_coeff": P_MESH_EXTERNAL},
     FrictionHeat: {},
+    Backlash: {"half_gap_rad": P_HALF_GAP},
 }
 """The library's effects the compiled step implements, with the parameter row of each parameter it reads."""
 FLAGS = {cls: k for k, cls in enumerate(COMPILED_EFFECTS)}
 """Each compiled effect's switch in `CompiledStep.flags`."""
 (F_SUPPLY_SAG, F_COPPER, F_KT_DERATING, F_DRIFT, F_CURRENT_LIMIT, F_OVERLOAD, F_BACK_EMF, F_COULOMB, F_VISCOUS,
- F_GREASE, F_DEAD_ZONE, F_GAIN, F_SENSOR_BIAS, F_MESH, F_FRICTION_HEAT) = range(len(COMPILED_EFFECTS))  # fmt: skip
+ F_GREASE, F_DEAD_ZONE, F_GAIN, F_SENSOR_BIAS, F_MESH, F_FRICTION_HEAT, F_BACKLASH) = range(len(COMPILED_EFFECTS))  # fmt: skip
 F_COUPLED, F_COOLED, N_FLAGS = len(COMPILED_EFFECTS), len(COMPILED_EFFECTS) + 1, len(COMPILED_EFFECTS) + 2
 # Rows of the decoded control table (`config_rows`).
 (C_SPEED_CAP, C_ACCEL_CAP, C_KP, C_KD, C_DUTY_LIMIT, C_CCW, C_CW, C_MIN_DUTY, C_CURRENT_LIMIT, C_OVERLOAD_DUTY,
  C_OVERLOAD_TIME, C_PROTECTIVE, C_OVERLOAD_ARMED, N_CONFIG) = range(14)  # fmt: skip
 # Rows of the step's outputs.
-(O_DUTY, O_CURRENT, O_SENSED, O_TORQUE, O_FRICTION, O_DAMPING, O_SLOPE, O_ERROR, O_DEMAND, O_EMF,
- N_OUTPUTS) = range(11)  # fmt: skip
+(O_DUTY, O_CURRENT, O_SENSED, O_TORQUE, O_FRICTION, O_DAMPING, O_SLOPE, O_ERROR, O_DEMAND, O_EMF, O_MOTOR_SPEED,
+ N_OUTPUTS) = range(12)  # fmt: skip
 
 
 def uncompiled_hooks(effect: Effect) -> frozenset[str]:
@@ -110,6 +114,8 @@ class CompiledStep:
         shape, model = bank.shape, bank.model
         self.overload: OverloadProtection | None = None
         """The enabled overload protection, whose timers and latches (kept by the bank) the step updates."""
+        self.backlash: Backlash | None = None
+        """The enabled backlash, whose gear offsets and rotor speeds (kept by the bank) the step updates."""
         self.flags = np.zeros(N_FLAGS, dtype=np.bool_)
         self.params = np.ones((N_PARAMS, *shape))
         for effect in model.effects:
@@ -119,11 +125,13 @@ class CompiledStep:
             self.flags[FLAGS[type(effect)]] = True
             if isinstance(effect, OverloadProtection):
                 self.overload = effect
+            if isinstance(effect, Backlash):
+                self.backlash = effect
             for name, row in rows.items():
                 self.params[row] = np.broadcast_to(np.asarray(getattr(effect, name), dtype=float), shape)
         motor = model.motor
         for row, value in ((P_R25, motor.r25_ohm), (P_KT25, motor.kt25_nm_per_a), (P_KE25, motor.ke25_v_s_per_rad),
-                           (P_IDLE_A, motor.idle_current_a)):  # fmt: skip
+                           (P_IDLE_A, motor.idle_current_a), (P_ARMATURE, motor.armature_kg_m2)):  # fmt: skip
             self.params[row] = np.broadcast_to(np.asarray(value, dtype=float), shape)
         network = bank._network
         self.flags[F_COUPLED], self.flags[F_COOLED] = network.coupled, network.cooled
@@ -164,13 +172,15 @@ def compiled_step(
     flags: np.ndarray, p: np.ndarray, cfg: np.ndarray, torque_mode: np.ndarray, goal: np.ndarray,
     q: np.ndarray, qd: np.ndarray, load: np.ndarray,
     target: np.ndarray, speed: np.ndarray, winding: np.ndarray, case: np.ndarray, overcurrent_s: np.ndarray,
-    overload_timer: np.ndarray, overload_tripped: np.ndarray, constants: np.ndarray, heat_j: np.ndarray,
+    overload_timer: np.ndarray, overload_tripped: np.ndarray, gear_offset: np.ndarray, rotor_speed: np.ndarray,
+    constants: np.ndarray, heat_j: np.ndarray,
     friction_w: np.ndarray, source_v: np.ndarray, ambient_c: np.ndarray, idle_total_a: float,
     v_prev: np.ndarray, current_prev: np.ndarray, conductance_prev: np.ndarray, out: np.ndarray, supply: np.ndarray,
 ) -> bool:  # fmt: skip
     """One physics step of every servo, in the order of `ServoBank.step`'s hook points.
 
-    Updates in place the firmware's profile (`target`, `speed`), temperatures, protection timers, the motor
+    Updates in place the firmware's profile (`target`, `speed`), temperatures, protection timers, the gear
+    train's backlash state (`gear_offset`, `rotor_speed`), the motor
     constants (`constants`: R, kt, ke, kt/R) and the heat since the last thermal update (`heat_j`); writes the
     step's outputs to `out` [N_OUTPUTS, ...] and each arm's bus voltage, supply current and conductance to
     `supply` [3, n_envs, 1] (`v_prev`, `current_prev`, `conductance_prev` [n_envs, 1] are the last step's). Returns whether the thermal network advanced.
@@ -217,9 +227,14 @@ def compiled_step(
             if not driving:
                 duty = 0.0
             resistance, kt, ke = constants[0, e, s], constants[1, e, s], constants[2, e, s]
+            motor_speed, side = qd[e, s], 0.0
+            if flags[F_BACKLASH]:  # motor_speed
+                side = backlash_side(gear_offset[e, s], p[P_HALF_GAP, e, s])
+                if side == 0.0:
+                    motor_speed = rotor_speed[e, s]
             emf = 0.0
             if flags[F_BACK_EMF]:  # back_emf
-                emf = back_emf_voltage(emf, ke, qd[e, s])
+                emf = back_emf_voltage(emf, ke, motor_speed)
             slope_duty = kd if (np.abs(raw) < limit and duty != 0.0) else 0.0
             if flags[F_CURRENT_LIMIT]:  # limit_duty
                 limited = current_limited_duty(duty, v, emf, resistance, cfg[C_CURRENT_LIMIT, e, s])
@@ -235,6 +250,16 @@ def compiled_step(
             elif not driving:
                 slope = constants[3, e, s] * ke
             torque = kt * current
+            if flags[F_BACKLASH]:  # transmit
+                half = p[P_HALF_GAP, e, s]
+                free_speed = backlash_free_speed(rotor_speed[e, s], dt, torque, p[P_ARMATURE, e, s])
+                if side * torque > 0.0:  # teeth in contact and pushing: the gears transmit
+                    rotor_speed[e, s] = qd[e, s]
+                else:
+                    gear_offset[e, s] = backlash_offset(gear_offset[e, s], half, dt, free_speed, qd[e, s])
+                    rotor_speed[e, s], torque = free_speed, 0.0
+                if torque == 0.0:  # e.g. inside the gap nothing reaches the joint
+                    slope = 0.0
             damping = 0.0
             if flags[F_VISCOUS]:  # damping
                 damping = added_friction(damping, p[P_VISCOUS_B, e, s])
@@ -257,6 +282,7 @@ def compiled_step(
             out[O_DUTY, e, s], out[O_CURRENT, e, s], out[O_SENSED, e, s] = duty, current, duty * current
             out[O_TORQUE, e, s], out[O_FRICTION, e, s], out[O_DAMPING, e, s] = torque, friction, damping
             out[O_SLOPE, e, s], out[O_ERROR, e, s], out[O_DEMAND, e, s], out[O_EMF, e, s] = slope, error, demand, emf
+            out[O_MOTOR_SPEED, e, s] = motor_speed
         supply[1, e, 0], supply[2, e, 0] = supply_totals(idle_total_a, out[O_SENSED, e], out[O_DUTY, e], constants[0, e])
         if not thermal:
             continue

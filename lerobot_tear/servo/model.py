@@ -38,6 +38,7 @@ from lerobot_tear.servo.compiled import (
     O_EMF,
     O_ERROR,
     O_FRICTION,
+    O_MOTOR_SPEED,
     O_SENSED,
     O_SLOPE,
     O_TORQUE,
@@ -584,6 +585,7 @@ class ServoBank:
             self._heat_j = np.zeros((3, *shape))
             self._rows_of: LoopConfig | None = None
             self._no_overload = SimpleNamespace(timer_s=np.zeros(shape), tripped=np.zeros(shape, dtype=bool))
+            self._no_backlash = SimpleNamespace(offset_rad=np.zeros(shape), rotor_speed=np.zeros(shape))
             self._thermal_span = 0.0
             self.friction_w = np.zeros(shape)
             self.motor_torque_nm = np.zeros(shape)
@@ -687,12 +689,14 @@ class ServoBank:
             self.resistance, self.torque_constant, self.back_emf_constant, self._kt_per_ohm = constants
         compiled = self._compiled
         overload = self.state(compiled.overload) if compiled.overload is not None else self._no_overload
+        backlash = self.state(compiled.backlash) if compiled.backlash is not None else self._no_backlash
         out, supply = np.empty((N_OUTPUTS, *shape)), np.empty((3, shape[0], 1))
         thermal = compiled_step(
             float(dt), self.time_s, self._thermal_span, self.thermal_interval_s, self._fresh_targets,
             config.all_driving, compiled.flags, compiled.params, self._config_rows, config.torque_mode,
             config.goal_steps, q, qd, load, self.target_steps, self.profile_speed, self.winding_c, self.case_c,
-            self.overcurrent_s, overload.timer_s, overload.tripped, constants, self._heat_j, self.friction_w,
+            self.overcurrent_s, overload.timer_s, overload.tripped, backlash.offset_rad, backlash.rotor_speed,
+            constants, self._heat_j, self.friction_w,
             self._source_v, self._ambient_c, self._idle_total_a, self.v_bus, self.supply_current_a,
             self.supply_conductance, out, supply,
         )  # fmt: skip
@@ -700,7 +704,7 @@ class ServoBank:
         self.v_bus, self.supply_current_a, self.supply_conductance = supply
         self.duty, self.motor_current_a, self.sensed_current_a = out[O_DUTY], out[O_CURRENT], out[O_SENSED]
         self.motor_torque_nm, self.viscous_nm_s_per_rad = out[O_TORQUE], out[O_DAMPING]
-        self.error_steps, self.demand, self.emf, self.motor_speed = out[O_ERROR], out[O_DEMAND], out[O_EMF], qd
+        self.error_steps, self.demand, self.emf, self.motor_speed = out[O_ERROR], out[O_DEMAND], out[O_EMF], out[O_MOTOR_SPEED]
         self._thermal_span = 0.0 if thermal else self._thermal_span + dt
         self._protect(thermal, compiled.flags[F_CURRENT_LIMIT])
         self.time_s += dt

@@ -100,9 +100,9 @@ def test_a_bank_through_every_compiled_effect_and_protection_steps_to_the_same_b
     assert np.count_nonzero(compiled["state"][:, 7] != compiled["state"][0, 7]) > 0, "R follows the winding temperature"
 
 
-def test_a_batch_of_twins_with_a_payload_steps_to_the_same_bits_both_ways():
+def test_a_batch_of_twins_with_a_payload_and_backlash_steps_to_the_same_bits_both_ways():
     def run(compiled: bool) -> dict[str, np.ndarray]:
-        effects = "payload:mass_kg=0.5,lever_m=0.15," + EVERY_COMPILED_EFFECT
+        effects = "payload:mass_kg=0.5,lever_m=0.15,backlash," + EVERY_COMPILED_EFFECT
         twin = So101Twin(TwinConfig(variant="sts3215_c018", effects=effects, seed=5), n_envs=2)
         twin.servos.compiled = compiled
         twin.servos.refresh()
@@ -136,12 +136,21 @@ def test_a_users_pure_python_effect_runs_through_the_python_step_and_it_says_so_
     assert gritty.friction_nm == pytest.approx(drive.friction_nm + 0.1 * 2.0), "the user's hook acts"
 
 
-def test_effects_that_act_outside_the_step_keep_it_compiled_and_latency_or_backlash_do_not():
+def test_effects_that_act_outside_the_step_keep_it_compiled_and_latency_does_not():
     assert ServoBank(ServoModel("sts3215_c001", "payload"))._compiled is not None  # external torque: the simulator's
-    for effect, hooks in (("latency", "goal"), ("backlash", "motor_speed, transmit")):
-        bank = ServoBank(ServoModel("sts3215_c001", effect))
-        assert bank._compiled is None
-        assert bank._python_step_reason == f"no compiled kernel for {effect} ({hooks})"
+    assert ServoBank(ServoModel("sts3215_c001", "backlash"))._compiled is not None
+    bank = ServoBank(ServoModel("sts3215_c001", "latency"))
+    assert bank._compiled is None
+    assert bank._python_step_reason == "no compiled kernel for latency (goal)"
+
+
+def test_backlash_steps_to_the_same_bits_both_ways_and_opens_its_gap():
+    effects = EVERY_COMPILED_EFFECT + ",backlash:gap_deg=2.5"
+    compiled, python = stalled_and_swept_bank(True, effects), stalled_and_swept_bank(False, effects)
+    assert_equal_to_the_bit(compiled, python)
+    torque = compiled["drive"][:, 0]
+    plain = stalled_and_swept_bank(True)["drive"][:, 0]
+    assert np.count_nonzero((torque == 0.0) & (plain != 0.0)) > 0, "inside the gap no torque reaches the joint"
 
 
 def test_cached_machine_code_is_dropped_when_any_source_of_the_package_changes(tmp_path):

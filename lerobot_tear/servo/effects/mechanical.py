@@ -142,6 +142,26 @@ class ThermalFriction(Effect):
         return grease_scaled(b, self.beta_per_k, bank.case_c)
 
 
+@kernel(2)
+def backlash_side(offset_rad: float, half_gap_rad: float) -> float:
+    """+1 / −1 where the gear teeth touch on that side, 0 inside the gap (the motor-side offset within ±half)."""
+    if offset_rad >= half_gap_rad:
+        return 1.0
+    return -1.0 if offset_rad <= -half_gap_rad else 0.0
+
+
+@kernel(4)
+def backlash_free_speed(rotor_speed: float, dt: float, torque_nm: float, armature_kg_m2: float) -> float:
+    """The rotor's speed [rad/s] after `dt` turning freely under the motor torque (the teeth apart)."""
+    return rotor_speed + dt * torque_nm / armature_kg_m2
+
+
+@kernel(5)
+def backlash_offset(offset_rad: float, half_gap_rad: float, dt: float, rotor_speed: float, joint_speed: float) -> float:
+    """The motor-side offset [rad] after `dt` of the rotor turning against the joint, bounded by the gap."""
+    return np.minimum(half_gap_rad, np.maximum(-half_gap_rad, offset_rad + dt * (rotor_speed - joint_speed)))
+
+
 @Effect.register_subclass("backlash")
 class Backlash(Effect):
     """Gear backlash: when the motor torque reverses, the motor crosses a gap before it drives the output.
@@ -165,21 +185,20 @@ class Backlash(Effect):
         state.offset_rad[env] = np.broadcast_to(np.radians(self.gap_deg) / 2.0, bank.shape)[env]
         state.rotor_speed[env] = 0.0
 
-    def _side(self, offset: np.ndarray) -> np.ndarray:
-        """+1 / −1 where the teeth touch on that side, 0 inside the gap."""
-        half = np.radians(self.gap_deg) / 2.0
-        return np.where(offset >= half, 1, np.where(offset <= -half, -1, 0))
+    @property
+    def half_gap_rad(self) -> float | np.ndarray:
+        """Half the play [rad]: the motor-side offset's bound either way."""
+        return np.radians(self.gap_deg) / 2.0
 
     def motor_speed(self, speed: np.ndarray, bank: ServoBank) -> np.ndarray:
         state = bank.state(self)
-        return np.where(self._side(state.offset_rad) != 0, speed, state.rotor_speed)
+        return np.where(backlash_side(state.offset_rad, self.half_gap_rad) != 0.0, speed, state.rotor_speed)
 
     def transmit(self, torque: np.ndarray, bank: ServoBank) -> np.ndarray:
-        state = bank.state(self)
-        pushing = self._side(state.offset_rad) * torque > 0.0  # teeth in contact and pushing: the gears transmit
-        half = np.radians(self.gap_deg) / 2.0
-        free_speed = state.rotor_speed + bank.dt * torque / bank.motor.armature_kg_m2
-        offset = np.minimum(half, np.maximum(-half, state.offset_rad + bank.dt * (free_speed - bank.qd)))
+        state, half = bank.state(self), self.half_gap_rad
+        pushing = backlash_side(state.offset_rad, half) * torque > 0.0  # teeth in contact and pushing: the gears transmit
+        free_speed = backlash_free_speed(state.rotor_speed, bank.dt, torque, bank.motor.armature_kg_m2)
+        offset = backlash_offset(state.offset_rad, half, bank.dt, free_speed, bank.qd)
         state.rotor_speed = np.where(pushing, bank.qd, free_speed)
         state.offset_rad = np.where(pushing, state.offset_rad, offset)
         return np.where(pushing, torque, 0.0)
