@@ -1,14 +1,17 @@
-"""Train the four small adapters the evaluation compares, on the lift demonstrations the ACT base learns from.
+"""Train the small adapters the evaluation compares, on the lift demonstrations the ACT base learns from.
 
-    python scripts/train_lift_adapters.py                         # all four, 3000 steps each, into checkpoints/
+    python scripts/train_lift_adapters.py                         # all five, 3000 steps each, into checkpoints/
     python scripts/train_lift_adapters.py --only=tear_lift_physical --steps=500 --out_root=outputs/adapters
 
 | checkpoint | targets (`lerobot-tear train --targets.type=`) |
 |---|---|
 | `tear_lift_nominal` | `nominal`: the paper's recipe, the nominal capacity curves inverted |
+| `tear_lift_per_channel` | `nominal`, `--tiers=per_channel`: also single- and two-channel stress tiers (ours) |
 | `tear_lift_physical` | `physical`: the capacity the servo model computes for the 5 V SO-101 (sts3215_c001) |
 | `dr_tear_lift` | `randomized`: DR-TeAR, a random capacity-curve triple per sample (64 triples, seed 0) |
 | `tear_lift_no_telemetry` | `nominal`, `--adapter.telemetry_inputs=false`: the no-telemetry baseline |
+
+All but `tear_lift_per_channel` use the paper's four tiers (`--tiers=paper`).
 
 Each is `lerobot-tear train` (`lerobot_tear.training.train`) with d_model 32, 2 layers, 4 heads, ffn 64 (like
 the demo adapter, checkpoints/tear_lift_demo), the recipe's other defaults (batch 256, lr 5e-4 cosine, seed
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 from lerobot_tear.envs.demos import DemosConfig, ensure_demos
@@ -31,22 +35,36 @@ from lerobot_tear.training.targets import NominalTargets, PhysicalTargets, Rando
 from lerobot_tear.training.trainer import ADAPTER_DIR, train
 
 REPO_ID = DemosConfig.repo_id
-ADAPTERS: dict[str, tuple[TargetsConfig, bool]] = {
-    "tear_lift_nominal": (NominalTargets(), True),
-    "tear_lift_physical": (PhysicalTargets(), True),
-    "dr_tear_lift": (RandomizedTargets(), True),
-    "tear_lift_no_telemetry": (NominalTargets(), False),
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """What distinguishes one shipped adapter's training run from the others'."""
+
+    targets: TargetsConfig
+    telemetry_inputs: bool = True
+    tiers: str = "paper"
+
+
+ADAPTERS: dict[str, Recipe] = {
+    "tear_lift_nominal": Recipe(NominalTargets()),
+    "tear_lift_per_channel": Recipe(NominalTargets(), tiers="per_channel"),
+    "tear_lift_physical": Recipe(PhysicalTargets()),
+    "dr_tear_lift": Recipe(RandomizedTargets()),
+    "tear_lift_no_telemetry": Recipe(NominalTargets(), telemetry_inputs=False),
 }
-"""checkpoint name → (targets, telemetry_inputs)."""
 
 
 def train_adapter(name: str, root: Path, steps: int, work_dir: Path, out: Path) -> dict:
     """Train checkpoint `name` of ADAPTERS on the dataset at `root`; returns its training report."""
-    targets, telemetry_inputs = ADAPTERS[name]
+    recipe = ADAPTERS[name]
     config = TrainConfig(
         dataset=DatasetSource(REPO_ID, root),
-        targets=targets,
-        adapter=AdapterOptions(d_model=32, n_layers=2, n_heads=4, ffn_dim=64, telemetry_inputs=telemetry_inputs),
+        targets=recipe.targets,
+        tiers=recipe.tiers,
+        adapter=AdapterOptions(
+            d_model=32, n_layers=2, n_heads=4, ffn_dim=64, telemetry_inputs=recipe.telemetry_inputs
+        ),
         steps=steps,
         output_dir=work_dir / name,
         save_freq=steps,

@@ -1,4 +1,4 @@
-"""Telemetry distributions as data: evaluation stress profiles and the SFT training tiers.
+"""Telemetry distributions as data: evaluation stress profiles and the SFT training tiers (`TIER_RECIPES`).
 
 Telemetry is fixed per episode in every simulated evaluation (no thermal dynamics, as in the TeAR reference code's `scripts/eval_transfer_any_base.py`); a
 random profile draws each joint independently and uniformly within its band.
@@ -6,6 +6,7 @@ random profile draws each joint independently and uniformly within its band.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -89,6 +90,42 @@ TRAINING_TIERS: Final[Mapping[str, TelemetryBand]] = MappingProxyType(
     }
 )
 """SFT severity curriculum, one sample per tier per demonstration step (paper Table app_tiers, §4)."""
+
+
+def channel_subset_tiers(tiers: Mapping[str, TelemetryBand], clean: str = "clean") -> dict[str, TelemetryBand]:
+    """`tiers`, and for every stressed tier each single channel and each pair of channels alone at that tier's
+    ranges with the others at the clean tier's: `mild_T`, `mild_TC`, ..., `severe_CV`.
+
+    Ours, not the paper's: the paper's tiers raise T, C and V together, so a hot servo at nominal current and
+    supply (Table I's hot, stall, brown and T_mod) lies outside them.
+    """
+    if clean not in tiers:
+        raise ValueError(f"the clean tier {clean!r} is not one of the tiers {list(tiers)}")
+    nominal = tiers[clean].ranges
+    subsets = [
+        channels
+        for size in range(1, len(STRESS_CHANNELS))
+        for channels in itertools.combinations(range(len(STRESS_CHANNELS)), size)
+    ]
+    extended = dict(tiers)
+    for name, band in tiers.items():
+        if name == clean:
+            continue
+        for channels in subsets:
+            ranges = [band.ranges[i] if i in channels else nominal[i] for i in range(len(STRESS_CHANNELS))]
+            extended[name + "_" + "".join(STRESS_CHANNELS[i] for i in channels)] = TelemetryBand(*ranges)
+    return extended
+
+
+TIER_RECIPES: Final[Mapping[str, Mapping[str, TelemetryBand]]] = MappingProxyType(
+    {
+        "paper": TRAINING_TIERS,
+        "per_channel": MappingProxyType(channel_subset_tiers(TRAINING_TIERS)),
+    }
+)
+"""The augmentation's tier sets, `lerobot-tear train --tiers=...`: `paper` (the paper's four tiers, T, C and V
+drawn together within each) or `per_channel` (ours: those four and the 18 tiers `channel_subset_tiers` adds,
+one or two channels stressed, the others clean)."""
 
 CLEAN_MAX_T: Final[float] = 42.0
 CLEAN_MAX_C: Final[float] = 0.6

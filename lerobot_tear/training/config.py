@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Final
 
+from lerobot_tear.degradation.profiles import TIER_RECIPES, TelemetryBand
 from lerobot_tear.servo.variant import load_variant
 from lerobot_tear.so101 import JOINTS
 from lerobot_tear.tear.action_space import GRIPPER_INDEX, STATE_DIM
@@ -69,6 +71,9 @@ class TrainConfig:
     val_fraction: float = 0.1
     # Capacity model the targets invert: nominal, physical, file or randomized (--targets.type=randomized).
     targets: TargetsConfig = field(default_factory=NominalTargets)
+    # Telemetry tiers each frame is copied into: paper (clean, mild, moderate, severe, T, C and V stressed
+    # together) or per_channel (ours: also each channel and each pair alone at every stressed tier).
+    tiers: str = "paper"
     # Adapter architecture and bounds; default: the paper's adapter (401,154 parameters on the SO-101).
     adapter: AdapterOptions = field(default_factory=AdapterOptions)
     # Optimiser steps; the learning rate follows a cosine to 0 over them, without warm-up.
@@ -118,12 +123,19 @@ class TrainConfig:
                 raise ValueError(
                     f"--{name}={value!r} must be a finite number {'> 0' if positive else '>= 0'}"
                 )
+        if self.tiers not in TIER_RECIPES:
+            raise ValueError(f"--tiers={self.tiers!r} is not one of {list(TIER_RECIPES)}")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"--val_fraction={self.val_fraction!r} must be in [0, 1)")
         if self.variant is not None:
             load_variant(self.variant)  # an unknown variant fails here, listing the available ones
         check_output_dir("output_dir", self.output_dir)
         self._make_paths_absolute()
+
+    @property
+    def training_tiers(self) -> Mapping[str, TelemetryBand]:
+        """The tier set `--tiers` names (`degradation.profiles.TIER_RECIPES`)."""
+        return TIER_RECIPES[self.tiers]
 
     def _make_paths_absolute(self) -> None:
         """Store every path absolute, so the checkpoints' saved config finds the data from any working

@@ -2,8 +2,8 @@
 
     a*(a_d, τ) = clip(a_d / max(ρ̃(τ), 0.05), −1, 1),  ρ̃_j = ρ_T(T_j)·ρ_C(C_j)·ρ_V(V_j)  (paper eq. sftarget)
 
-Every demonstration frame is replicated once per tier of `TRAINING_TIERS` (clean, mild, moderate, severe),
-each copy with T, C and V drawn i.i.d. uniform per joint within the tier's ranges. Pass-through indices (the
+Every demonstration frame is replicated once per tier (`--tiers`, `TIER_RECIPES`; the paper's: clean, mild,
+moderate, severe), each copy with T, C and V drawn i.i.d. uniform per joint within the tier's ranges. Pass-through indices (the
 gripper) get ρ̃ = 1, so their target is the demonstration command. The capacity model is a registered
 choice, `--targets.type=...`:
 

@@ -1,7 +1,8 @@
 """TeAR's severity-tier supervised training (paper §Training and appendix "Supervised training and telemetry
 curriculum"; reference recipe: the TeAR reference code's `thermal_adapters/train_sft_rl_kl_bct.py`, Stage 1).
 
-    data      demonstrations × 4 tiers (clean, mild, moderate, severe), targets a* under `config.targets`
+    data      demonstrations × the tiers of `--tiers` (paper: clean, mild, moderate, severe), targets a* under
+              `config.targets`
     each step 256 samples drawn without replacement; action input a_d (+ optional noise, clipped to [−1, 1])
     loss      L1(output, a*) + 3.0 × L1(output[clean], a_d[clean])   (identity term on the noise-free a_d)
     optimiser AdamW(lr 5e-4, weight decay 1e-4), cosine annealing to 0 over `steps`, no warm-up, grad clip 1.0
@@ -93,9 +94,9 @@ class _Samples(NamedTuple):
 def forward_where_gated(adapter: TeARAdapter, state: Tensor, action: Tensor, telemetry: Tensor) -> Tensor:
     """`adapter(state, action, telemetry)`, running the network only on samples whose gate is open somewhere.
 
-    Where every index's gate is closed (the clean tier: a quarter of each batch) the adapter returns its
-    input bit for bit whatever the weights, so those rows carry no gradient; filling them in directly
-    gives the same output tensor, loss and gradients for three quarters of the compute.
+    Where every index's gate is closed (the clean tier: a quarter of each batch with the paper's tiers) the
+    adapter returns its input bit for bit whatever the weights, so those rows carry no gradient; filling
+    them in directly gives the same output tensor, loss and gradients for less compute.
     """
     with torch.no_grad():
         gated = adapter.gate(telemetry).gt(0.0).any(dim=1)
@@ -282,6 +283,8 @@ class TrainingReport:
     """Training samples per second of this call's training loop (validation and checkpoints included)."""
     resumed_from_step: int | None
     degradation_model: dict[str, Any]
+    tiers: str
+    """The augmentation's tier set (`--tiers`)."""
     data_source: str
     servo_variant: str
     train_episodes: int
@@ -303,12 +306,9 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainingReport:
     train_demos, val_demos = split_by_episode(demonstrations, config.val_fraction, config.seed)
     train_rng, val_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(2))
     passthrough = config.adapter.adapter_config().passthrough_indices  # targets keep ρ = 1 where TeAR passes
-    train_set = augment_by_tier(train_demos, models, train_rng, passthrough_indices=passthrough)
-    val_set = (
-        None
-        if val_demos is None
-        else augment_by_tier(val_demos, models, val_rng, passthrough_indices=passthrough)
-    )
+    tiers = config.training_tiers
+    train_set = augment_by_tier(train_demos, models, train_rng, tiers, passthrough)
+    val_set = None if val_demos is None else augment_by_tier(val_demos, models, val_rng, tiers, passthrough)
     trainer = Trainer(config, train_set, val_set, demonstrations.fingerprint())
     if checkpoint is not None:
         trainer.resume(checkpoint)
@@ -326,6 +326,7 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainingReport:
         samples_per_s=(trainer.step - first_step) * config.batch_size / loop_time,
         resumed_from_step=first_step if checkpoint is not None else None,
         degradation_model=config.targets.describe(),
+        tiers=config.tiers,
         data_source=demonstrations.source,
         servo_variant=demonstrations.variant,
         train_episodes=len(train_demos.episodes),

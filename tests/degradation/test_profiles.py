@@ -10,6 +10,8 @@ from lerobot_tear.degradation import (
     TelemetryBand,
     clean_mask,
 )
+from lerobot_tear.degradation.profiles import TIER_RECIPES, channel_subset_tiers
+from lerobot_tear.evaluation.conditions import CONDITIONS, band
 
 
 def test_profiles_are_the_references():
@@ -35,6 +37,62 @@ def test_training_tiers_are_the_papers_table():
         "moderate": TelemetryBand(T=(50, 65), C=(0.65, 0.90), V=(0.65, 0.85)),
         "severe": TelemetryBand(T=(60, 75), C=(0.80, 1.05), V=(0.45, 0.70)),
     }
+
+
+class TestPerChannelTiers:
+    """`--tiers=per_channel` (ours): the paper's four tiers, and each channel and each pair of channels alone
+    at every stressed tier's ranges, the other channels at the clean tier's."""
+
+    def test_the_paper_recipe_is_the_papers_table_and_per_channel_starts_with_it(self):
+        assert TIER_RECIPES["paper"] is TRAINING_TIERS
+        per_channel = TIER_RECIPES["per_channel"]
+        assert list(per_channel)[:4] == ["clean", "mild", "moderate", "severe"]
+        assert {name: per_channel[name] for name in TRAINING_TIERS} == dict(TRAINING_TIERS)
+
+    def test_it_adds_six_channel_subsets_for_each_of_the_three_stressed_tiers(self):
+        added = [name for name in TIER_RECIPES["per_channel"] if name not in TRAINING_TIERS]
+        assert added == [
+            f"{tier}_{subset}"
+            for tier in ("mild", "moderate", "severe")
+            for subset in ("T", "C", "V", "TC", "TV", "CV")
+        ]
+
+    @pytest.mark.parametrize(
+        ("name", "expected"),
+        [
+            ("severe_T", TelemetryBand(T=(60, 75), C=(0.10, 0.50), V=(0.92, 1.00))),
+            ("mild_C", TelemetryBand(T=(20, 42), C=(0.50, 0.75), V=(0.92, 1.00))),
+            ("moderate_TV", TelemetryBand(T=(50, 65), C=(0.10, 0.50), V=(0.65, 0.85))),
+            ("severe_CV", TelemetryBand(T=(20, 42), C=(0.80, 1.05), V=(0.45, 0.70))),
+        ],
+    )
+    def test_a_subset_tier_takes_its_channels_from_the_stressed_tier_and_the_rest_from_clean(self, name, expected):
+        assert TIER_RECIPES["per_channel"][name] == expected
+
+    @staticmethod
+    def covering_tiers(condition, tiers):
+        """Tiers whose ranges contain the whole reference band of a Table I condition, on every channel."""
+        ranges = band(condition).ranges
+        return [
+            name
+            for name, tier in tiers.items()
+            if all(low <= c_low and c_high <= high for (low, high), (c_low, c_high) in zip(tier.ranges, ranges))
+        ]
+
+    def test_every_table_i_condition_lies_inside_some_per_channel_tier(self):
+        for condition in ("cool", "stall", "brown", "T_mod", "TC_mod", "TV_mod", "TCV_mod"):
+            assert self.covering_tiers(condition, TIER_RECIPES["per_channel"]), condition
+        # hot's T range, 56-75 °C, is covered by moderate_T (50-65) and severe_T (60-75) together
+        hot = STRESS_PROFILES["hot"]
+        assert TIER_RECIPES["per_channel"]["moderate_T"].C == hot.C == TIER_RECIPES["per_channel"]["severe_T"].C
+
+    def test_the_papers_tiers_contain_only_cool_and_tcv_mod_of_table_i(self):
+        inside = [name for name in CONDITIONS if self.covering_tiers(name, TRAINING_TIERS)]
+        assert inside == ["cool", "TCV_mod"]
+
+    def test_an_unknown_clean_tier_is_refused_naming_the_tiers(self):
+        with pytest.raises(ValueError, match=r"the clean tier 'nominal' is not one of the tiers \['clean'"):
+            channel_subset_tiers(TRAINING_TIERS, clean="nominal")
 
 
 class TestSampling:

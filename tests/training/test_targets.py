@@ -9,7 +9,7 @@ import pytest
 from lerobot_tear.degradation.action_model import compensation_target, supervision_capacity
 from lerobot_tear.degradation.curves import CapacityModel, Linear
 from lerobot_tear.degradation.physical import physical_capacity_model
-from lerobot_tear.degradation.profiles import TRAINING_TIERS
+from lerobot_tear.degradation.profiles import TIER_RECIPES, TRAINING_TIERS
 from lerobot_tear.degradation.sampler import sample_curve_set
 from lerobot_tear.servo.variant import load_variant
 from lerobot_tear.training.data import TrainingInputError, from_positions
@@ -56,6 +56,25 @@ def test_each_frame_appears_once_per_tier_with_telemetry_inside_that_tier(demos)
             # i.i.d. uniform per (sample, joint): spread over the whole range, independent across joints
             assert values.min() < low + 0.02 * (high - low) and values.max() > high - 0.02 * (high - low)
             assert abs(np.corrcoef(values[:, 0], values[:, 1])[0, 1]) < 0.1
+
+
+def test_per_channel_tiers_copy_each_frame_22_times_and_compensate_only_the_stressed_channels(demos):
+    """`--tiers=per_channel`: in a T-only tier C and V stay in the clean ranges, where the paper's linear
+    curves are still 1, so the nominal target inverts the temperature capacity alone."""
+    samples = augment_by_tier(
+        demos, NominalTargets().capacity_models(), np.random.default_rng(0), TIER_RECIPES["per_channel"]
+    )
+
+    assert len(samples) == 22 * len(demos) and samples.tiers == tuple(TIER_RECIPES["per_channel"])
+    rows = samples.tier == samples.tiers.index("severe_T")
+    T, C, V = (samples.telemetry[rows][..., c] for c in range(3))
+    assert T.min() >= 60 and T.max() <= 75 and C.max() <= 0.50 and V.min() >= 0.92
+    expected = np.clip(samples.action[rows] / np.maximum(linear(T, 43, 75, 0.05), 0.05), -1, 1)
+    np.testing.assert_allclose(samples.target[rows][:, ARM], expected[:, ARM], rtol=1e-12)
+    assert not samples.clean[rows].any()  # a hot joint alone makes a sample stressed: no identity loss
+    # A mild current-only draw can still read nominal on every joint (all C < 0.6): clean, target a_d.
+    assert samples.clean[samples.tier == 0].all()
+    np.testing.assert_array_equal(samples.target[samples.clean], samples.action[samples.clean])
 
 
 def test_nominal_targets_invert_the_papers_linear_curves_per_joint(demos):

@@ -5,10 +5,12 @@ import json
 import math
 import shutil
 
+import draccus
 import pytest
 import torch
 from safetensors.torch import load_file
 
+from lerobot_tear.degradation.profiles import TIER_RECIPES
 from lerobot_tear.tear.modeling_tear import TeARAdapter
 from lerobot_tear.training.checkpoint import load_training_state
 from lerobot_tear.training.config import AdapterOptions, TrainConfig
@@ -242,6 +244,20 @@ def test_a_new_run_never_overwrites_an_existing_one_and_resume_needs_a_checkpoin
         train(tiny_run(dataset, out, resume=True), progress=False)
 
 
+def test_per_channel_tiers_are_a_flag_and_the_report_names_them_with_an_error_for_each(dataset, tmp_path):
+    repo_id, root = dataset
+    flags = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={tmp_path / 'run'}"]
+    config = draccus.parse(TrainConfig, args=[*flags, "--tiers=per_channel", "--val_fraction=0.2"])
+    config.adapter, config.steps, config.batch_size = TINY_ADAPTER, 2, 64
+
+    train(config, progress=False)
+
+    saved = json.loads((tmp_path / "run" / "training_report.json").read_text())
+    assert saved["tiers"] == "per_channel"
+    assert list(saved["val_target_error_by_tier"]) == list(TIER_RECIPES["per_channel"])
+    assert saved["train_samples"] == 22 * 5 * 40
+
+
 def test_a_batch_larger_than_the_augmented_data_is_refused(dataset, tmp_path):
     with pytest.raises(
         TrainingInputError, match=r"--batch_size=1000 exceeds the 800 tier-augmented training"
@@ -256,6 +272,7 @@ def test_a_batch_larger_than_the_augmented_data_is_refused(dataset, tmp_path):
         ({"steps": 0}, r"--steps=0 must be a positive integer"),
         ({"lr": -1.0}, r"--lr=-1\.0 must be a finite number > 0"),
         ({"val_fraction": 1.0}, r"--val_fraction=1\.0 must be in \[0, 1\)"),
+        ({"tiers": "single"}, r"--tiers='single' is not one of \['paper', 'per_channel'\]"),
     ],
 )
 def test_bad_settings_are_refused_naming_the_flag(dataset, tmp_path, overrides, message):
