@@ -1,5 +1,5 @@
 """The policies that ship in checkpoints/: the ACT base loads with LeRobot's own factory and fits the lift env;
-the four compared adapters load, are small, and behave as their training recipe says."""
+the compared adapters load, are small, and behave as their training recipe says."""
 
 from pathlib import Path
 
@@ -20,6 +20,7 @@ from lerobot_tear.tear.modeling_tear import TeARAdapter
 ACT_BASE = CHECKPOINTS / "act_lift_base"
 ADAPTERS = {  # name -> telemetry_inputs
     "tear_lift_nominal": True,
+    "tear_lift_per_channel": True,
     "tear_lift_physical": True,
     "dr_tear_lift": True,
     "tear_lift_no_telemetry": False,
