@@ -13,6 +13,7 @@ crash while saving leaves `last` pointing at the previous, complete checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -141,12 +142,23 @@ def encode_config(config: TrainConfig) -> str:
     return stream.getvalue() + "\n"
 
 
+def _simple_defaults() -> dict[str, Any]:
+    """`TrainConfig`'s plain (non-factory) field defaults, as its saved config stores them."""
+    return {
+        f.name: f.default
+        for f in dataclasses.fields(TrainConfig)
+        if f.default is not dataclasses.MISSING and isinstance(f.default, (str, int, float, bool))
+    }
+
+
 def check_resumable(checkpoint: Path, config: TrainConfig) -> None:
     """Refuse to resume `checkpoint` with a config that would train differently from the one that saved it."""
     saved = read_json_object(
         Path(checkpoint) / TRAIN_CONFIG_FILENAME, "checkpoint training config", TrainingInputError
     )
     current = json.loads(encode_config(config))
+    # A checkpoint saved before a flag existed trained with that flag's default (e.g. --tiers=paper).
+    saved = {**_simple_defaults(), **saved}
     differing = sorted(
         key
         for key in saved.keys() | current.keys()

@@ -221,6 +221,19 @@ def test_resuming_refuses_settings_that_would_train_differently(dataset, tmp_pat
         train(tiny_run(dataset, out, steps=30, resume=True), progress=False)
 
 
+def test_a_checkpoint_saved_before_the_tiers_flag_existed_resumes_as_the_papers_tiers(dataset, tmp_path):
+    out = tmp_path / "run"
+    train(tiny_run(dataset, out, steps=10), progress=False)
+    saved_config = out / "last" / "train_config.json"
+    flags = json.loads(saved_config.read_text())
+    del flags["tiers"]
+    saved_config.write_text(json.dumps(flags))
+
+    assert train(tiny_run(dataset, out, steps=10, resume=True), progress=False).resumed_from_step == 10
+    with pytest.raises(TrainingInputError, match=r"tiers: checkpoint 'paper', now 'per_channel'"):
+        train(tiny_run(dataset, out, steps=10, tiers="per_channel", resume=True), progress=False)
+
+
 def test_resuming_refuses_demonstrations_that_changed(tmp_path):
     positions, goals, episode_index = smooth_demonstrations(n_episodes=3, frames=40)
     log = write_log(tmp_path / "demos.parquet", positions, goals, episode_index)
