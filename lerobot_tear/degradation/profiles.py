@@ -92,7 +92,9 @@ TRAINING_TIERS: Final[Mapping[str, TelemetryBand]] = MappingProxyType(
 """SFT severity curriculum, one sample per tier per demonstration step (paper Table app_tiers, §4)."""
 
 
-def channel_subset_tiers(tiers: Mapping[str, TelemetryBand], clean: str = "clean") -> dict[str, TelemetryBand]:
+def channel_subset_tiers(
+    tiers: Mapping[str, TelemetryBand], clean: str = "clean"
+) -> dict[str, TelemetryBand]:
     """`tiers`, and for every stressed tier each single channel and each pair of channels alone at that tier's
     ranges with the others at the clean tier's: `mild_T`, `mild_TC`, ..., `severe_CV`.
 

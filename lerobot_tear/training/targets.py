@@ -3,9 +3,9 @@
     a*(a_d, τ) = clip(a_d / max(ρ̃(τ), 0.05), −1, 1),  ρ̃_j = ρ_T(T_j)·ρ_C(C_j)·ρ_V(V_j)  (paper eq. sftarget)
 
 Every demonstration frame is replicated once per tier (`--tiers`, `TIER_RECIPES`; the paper's: clean, mild,
-moderate, severe), each copy with T, C and V drawn i.i.d. uniform per joint within the tier's ranges. Pass-through indices (the
-gripper) get ρ̃ = 1, so their target is the demonstration command. The capacity model is a registered
-choice, `--targets.type=...`:
+moderate, severe), each copy with T, C and V drawn i.i.d. uniform per joint within the tier's ranges.
+Pass-through indices (the gripper) get ρ̃ = 1, so their target is the demonstration command. The capacity
+model is a registered choice, `--targets.type=...`:
 
 - `nominal`: the paper's linear curves (`NOMINAL`, reference code `env/thermal_model.py`);
 - `physical`: derived from the servo model of `variant`, or of a calibrated-model file (`--targets.model=FILE`,
@@ -25,12 +25,12 @@ from typing import Any
 import draccus
 import numpy as np
 
-from lerobot_tear.json_files import read_json_object
 from lerobot_tear.degradation.action_model import compensation_target, supervision_capacity
 from lerobot_tear.degradation.curves import NOMINAL, CapacityModel
 from lerobot_tear.degradation.physical import physical_capacity_model
 from lerobot_tear.degradation.profiles import TRAINING_TIERS, TelemetryBand, clean_mask
 from lerobot_tear.degradation.sampler import DR_COUNT, DR_SEED, sample_curve_set
+from lerobot_tear.json_files import read_json_object
 from lerobot_tear.servo.calibrated import build_servo_model
 from lerobot_tear.servo.effect import load_effect_modules
 from lerobot_tear.servo.variant import DEFAULT_VARIANT, load_variant

@@ -66,7 +66,9 @@ class TestPerChannelTiers:
             ("severe_CV", TelemetryBand(T=(20, 42), C=(0.80, 1.05), V=(0.45, 0.70))),
         ],
     )
-    def test_a_subset_tier_takes_its_channels_from_the_stressed_tier_and_the_rest_from_clean(self, name, expected):
+    def test_a_subset_tier_takes_its_channels_from_the_stressed_tier_and_the_rest_from_clean(
+        self, name, expected
+    ):
         assert TIER_RECIPES["per_channel"][name] == expected
 
     @staticmethod
@@ -76,7 +78,9 @@ class TestPerChannelTiers:
         return [
             name
             for name, tier in tiers.items()
-            if all(low <= c_low and c_high <= high for (low, high), (c_low, c_high) in zip(tier.ranges, ranges))
+            if all(
+                low <= c_low and c_high <= high for (low, high), (c_low, c_high) in zip(tier.ranges, ranges)
+            )
         ]
 
     def test_every_table_i_condition_lies_inside_some_per_channel_tier(self):
@@ -84,7 +88,9 @@ class TestPerChannelTiers:
             assert self.covering_tiers(condition, TIER_RECIPES["per_channel"]), condition
         # hot's T range, 56-75 °C, is covered by moderate_T (50-65) and severe_T (60-75) together
         hot = STRESS_PROFILES["hot"]
-        assert TIER_RECIPES["per_channel"]["moderate_T"].C == hot.C == TIER_RECIPES["per_channel"]["severe_T"].C
+        assert (
+            TIER_RECIPES["per_channel"]["moderate_T"].C == hot.C == TIER_RECIPES["per_channel"]["severe_T"].C
+        )
 
     def test_the_papers_tiers_contain_only_cool_and_tcv_mod_of_table_i(self):
         inside = [name for name in CONDITIONS if self.covering_tiers(name, TRAINING_TIERS)]
