@@ -1,29 +1,38 @@
-"""Fit the shoulder_lift angle of the public SO-101 load sweep's hold pose to its measured hold duty.
+"""Fit the public SO-101 load sweep's hold pose (shoulder_lift, elbow_flex) to its measured hold duty.
 
-    python scripts/fit_load_sweep_pose.py                  # fit on the 100 g run, check 500 g and 800 g
-    python scripts/fit_load_sweep_pose.py --fit-on=100,800  # or fit on other runs
+    python scripts/fit_load_sweep_pose.py                  # fit on the 100 g and 800 g runs, check 500 g
+    python scripts/fit_load_sweep_pose.py --fit-on=100,500  # or fit on other runs (at least two)
 
 Why a fit: the sweep (Minko82/xlerobot-pro-data, A2/actuator_load) logs Goal_Position in raw steps but does not
 publish the arms' calibration (homing offsets), so its hold pose is known only to within how well each arm was
 put "in the middle of its range" when it was calibrated. The two arms, said to hold the same pose, log goals 30°
-(shoulder_lift) and 41° (elbow_flex) apart, so that uncertainty is tens of degrees. At the logged goals (the
-MJCF zero, `upright`) the twin's own arm puts 0.54 N·m on shoulder_lift and the twin holds every payload about
-0.02 duty above the measured arm, while the rise per payload (set by the gears' back-driven efficiency, derived
-from the datasheet) is right: that is the shoulder's angle. One number, fitted to one run.
+(shoulder_lift) and 41° (elbow_flex) apart, so that uncertainty is tens of degrees. At the logged goals (the MJCF
+zero) the twin holds every payload about 0.02 duty too high on shoulder_lift, and its elbow_flex carries the
+payload as fully as the shoulder does, while the measured elbow's duty rises only 0.64× as fast: the payload's
+lever about the elbow is ≈ 0.12 m, so the real elbow sat ≈ 0.06 m ahead of the shoulder's axis.
 
-Fitted: shoulder_lift of the `load_sweep` pose (the other joints keep their logged goals), to the 100 g run's
-shoulder_lift Present_Load (a regression guard there); the other runs and elbow_flex are validations. The
-prediction is the hold at the back-driven edge of the gears' friction, where the sweep's loaded joints sit (they
-creep down as they warm) and where the twin settles (`gear_efficiency`):
-|τ_m| = (|τ_load| − K_c·(1 − K_m))/(1 + K_m), duty = τ_m·R(T)/(kt(T)·V), with the 12 V model's own K_c, K_m,
-R(T), kt(T) and the twin's own gravity and payload torques. `tests/sim/test_twin_physics.py` checks the whole
-twin holding the sweep in this pose.
+Fitted: shoulder_lift and elbow_flex of the `load_sweep` pose, to the shoulder_lift and elbow_flex Present_Load of
+the `--fit-on` runs (regression guards there); the held-out run validates them. Two loads are needed: one run
+cannot tell the payload's lever about the elbow from the arm's own weight. The prediction is the hold at the
+back-driven edge of the gears' friction, where the sweep's loaded joints sit (they creep down as they warm) and
+where the twin settles (`gear_efficiency`): |τ_m| = (|τ_load| − K_c·(1 − K_m))/(1 + K_m),
+duty = τ_m·R(T)/(kt(T)·V), with the 12 V model's own K_c, K_m, R(T), kt(T) and the twin's own gravity and payload
+torques.
+
+Not fitted to the duty: wrist_flex. The duties hardly depend on it (the fit moves elbow_flex to keep the forearm's
+and gripper's weight where the duties need it), so it is set by the one more thing the sweep shows: at 800 g the
+loaded shoulder_lift sits 91 steps (8°) past its goal and still holds the duty the edge formula gives in the
+unsagged pose. That puts the thread at the height of the shoulder's axis, where the arm's sag barely changes the
+lever (tied 0.27 m above it, with the forearm raised, 8° of sag would lengthen the lever by ≈ 20 %). The fit
+makes the tie point's height equal the axis's (`TIE_HEIGHT_WEIGHT`). `tests/sim/test_twin_physics.py` checks the
+whole twin holding the sweep in this pose; `tests/sim/test_poses.py` that the pose keeps the arm off the table.
 """
 
 from __future__ import annotations
 
 import argparse
 
+import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -34,8 +43,15 @@ from lerobot_tear.so101 import JOINTS
 
 SUPPLY_V = 12.0
 LEVER_M = 0.186
-FITTED_JOINT = "shoulder_lift"
-REPORTED_JOINTS = ("shoulder_lift", "elbow_flex")
+FITTED_JOINTS = ("shoulder_lift", "elbow_flex")
+"""Joints whose angles are fitted to the duty; also the joints whose duty is fitted (the sweep logs both)."""
+TIED_JOINT = "wrist_flex"
+"""Set so the thread is tied at the height of the shoulder's axis."""
+TIE_HEIGHT_WEIGHT = 10.0
+"""Residual per metre of tie-point height above the shoulder_lift axis: 1 mm weighs as much as 0.01 duty."""
+START_DEG = (0.0, 50.0, -70.0)
+"""Where the fit starts: the forearm pointing down and forward, the gripper level (the branch with the forearm
+raised ties the thread 0.27 m above the shoulder's axis; see the module docstring)."""
 MEASURED: dict[float, dict[str, tuple[float, float]]] = {
     0.1: {"shoulder_lift": (0.050, 37.0), "elbow_flex": (0.044, 37.0)},
     0.5: {"shoulder_lift": (0.118, 33.0), "elbow_flex": (0.086, 36.0)},
@@ -68,6 +84,15 @@ class HoldPredictor:
         gravity = -twin.data.qfrc_bias[: len(JOINTS)]
         return gravity + twin.servos.external_torque()[0]
 
+    def tie_height(self, q: np.ndarray) -> float:
+        """Height [m] of the thread's tie point above the shoulder_lift axis, the arm at rest at `q`."""
+        self.load_torque(q, 0.1)
+        twin, data = self.twin, self.twin.data
+        tie = twin.servos.state(twin.effects.payload).attached[0]
+        world = data.xpos[tie.body] + data.xmat[tie.body].reshape(3, 3) @ tie.local
+        axis = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_JOINT, "shoulder_lift")
+        return float(world[2] - data.xanchor[axis][2])
+
     def duty(self, torque_nm: np.ndarray, temperature_c: np.ndarray) -> np.ndarray:
         """Duty holding `torque_nm` at the back-driven edge, |τ_m| = (|τ| − K_c·(1 − K_m))/(1 + K_m), with the
         load's sign: positive where the load pushes toward higher positions (Present_Load then reads positive,
@@ -77,50 +102,59 @@ class HoldPredictor:
         resistance, kt = self.model.motor_constants(temperature_c)
         return motor_nm * resistance / (kt * SUPPLY_V)
 
-    def predict(self, shoulder_deg: float, payload_kg: float) -> np.ndarray:
-        """Hold duty of `REPORTED_JOINTS` in the load-sweep pose with shoulder_lift at `shoulder_deg`."""
-        q = pose("load_sweep")
-        q[JOINTS.index(FITTED_JOINT)] = np.radians(shoulder_deg)
+    def predict(self, q: np.ndarray, payload_kg: float) -> np.ndarray:
+        """Hold duty of `FITTED_JOINTS` in pose `q` with `payload_kg` on the thread."""
         torque = self.load_torque(q, payload_kg)
-        joints = [JOINTS.index(joint) for joint in REPORTED_JOINTS]
-        temperatures = np.array([MEASURED[payload_kg][joint][1] for joint in REPORTED_JOINTS])
+        joints = [JOINTS.index(joint) for joint in FITTED_JOINTS]
+        temperatures = np.array([MEASURED[payload_kg][joint][1] for joint in FITTED_JOINTS])
         return self.duty(torque[joints], temperatures)
 
 
 def measured(payload_kg: float) -> np.ndarray:
-    return np.array([MEASURED[payload_kg][joint][0] for joint in REPORTED_JOINTS])
+    return np.array([MEASURED[payload_kg][joint][0] for joint in FITTED_JOINTS])
 
 
-def fit(predictor: HoldPredictor, loads: list[float]) -> float:
-    """shoulder_lift [deg] that reproduces its hold duty in `loads` (least squares)."""
-    column = REPORTED_JOINTS.index(FITTED_JOINT)
+def pose_with(degrees: np.ndarray) -> np.ndarray:
+    """The logged load-sweep goals with `FITTED_JOINTS` and `TIED_JOINT` at `degrees`."""
+    q = LOAD_SWEEP_LOGGED.copy()
+    for joint, angle in zip((*FITTED_JOINTS, TIED_JOINT), degrees):
+        q[JOINTS.index(joint)] = np.radians(angle)
+    return q
 
-    def residuals(angle: np.ndarray) -> np.ndarray:
-        return np.array([predictor.predict(float(angle[0]), kg)[column] - measured(kg)[column] for kg in loads])
 
-    return float(least_squares(residuals, [0.0], bounds=([-40.0], [40.0])).x[0])
+def fit(predictor: HoldPredictor, loads: list[float]) -> np.ndarray:
+    """Angles [deg] of `FITTED_JOINTS` and `TIED_JOINT` reproducing the hold duty of `loads` (least squares)."""
+
+    def residuals(degrees: np.ndarray) -> np.ndarray:
+        q = pose_with(degrees)
+        duty = [predictor.predict(q, kg) - measured(kg) for kg in loads]
+        return np.concatenate([*duty, [TIE_HEIGHT_WEIGHT * predictor.tie_height(q)]])
+
+    return least_squares(residuals, START_DEG, bounds=([-60.0, 0.0, -95.0], [60.0, 95.0, 0.0]), diff_step=1e-3).x
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--fit-on", default="100", help="loaded runs [g] to fit on, comma-separated (100, 500, 800)")
+    parser.add_argument("--fit-on", default="100,800", help="loaded runs [g] to fit on, comma-separated (at least two of 100, 500, 800)")
     args = parser.parse_args()
     used = [int(grams) / 1000 for grams in args.fit_on.split(",")]
     unknown = [kg for kg in used if kg not in MEASURED]
     if unknown:
         parser.error(f"--fit-on: no run with {unknown[0] * 1000:.0f} g; the runs are 100, 500 and 800 g")
+    if len(set(used)) < 2:
+        parser.error("--fit-on: name at least two runs; one cannot tell the payload's lever about the elbow from the arm's weight")
     predictor = HoldPredictor()
-    angle = fit(predictor, used)
-    print(f"fitted on the {' + '.join(f'{kg * 1000:.0f} g' for kg in used)} shoulder_lift duty: shoulder_lift {angle:+.1f}°")
+    degrees = fit(predictor, used)
+    q = pose_with(degrees)
+    fitted = ", ".join(f"{joint} {angle:+.1f}°" for joint, angle in zip((*FITTED_JOINTS, TIED_JOINT), degrees))
+    print(f"fitted on the {' + '.join(f'{kg * 1000:.0f} g' for kg in used)} shoulder_lift and elbow_flex duty: {fitted}")
+    print(f"thread tied {1000 * predictor.tie_height(q):+.1f} mm above the shoulder_lift axis")
     print(f"logged goals relative to the calibration's middle: {np.round(np.degrees(LOAD_SWEEP_LOGGED), 1).tolist()}°")
-    print(f"{'run':>6}  {'shoulder_lift':<24}  {'meas / model':>14}  {'elbow_flex':<24}  {'meas / model':>14}")
+    print(f"{'run':>6}  {'role':<22}  " + "  ".join(f"{joint + ' meas / model':>26}" for joint in FITTED_JOINTS))
     for kg in MEASURED:
-        predicted = predictor.predict(angle, kg)
-        cells = []
-        for joint, m, p in zip(REPORTED_JOINTS, measured(kg), predicted):
-            role = "fit (regression guard)" if joint == FITTED_JOINT and kg in used else "validation"
-            cells.append(f"{role:<24}  {m:>6.3f} / {p:.3f}")
-        print(f"{kg * 1000:>4.0f} g  " + "  ".join(cells))
+        role = "fit (regression guard)" if kg in used else "validation"
+        cells = [f"{m:>16.3f} / {p:.3f}" for m, p in zip(measured(kg), predictor.predict(q, kg))]
+        print(f"{kg * 1000:>4.0f} g  {role:<22}  " + "  ".join(f"{cell:>26}" for cell in cells))
 
 
 if __name__ == "__main__":

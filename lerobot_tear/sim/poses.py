@@ -24,9 +24,12 @@ LOAD_SWEEP_LOGGED: Final = (np.array([1974, 2049, 2097, 1976, 2114, ENCODER_ZERO
 """The loaded arm's Goal_Position in the public SO-101 load sweep (Minko82/xlerobot-pro-data, A2/actuator_load),
 relative to the calibration's middle (the MJCF zero); the gripper at its zero. The sweep does not publish the
 arm's calibration, so these are the joint angles only up to how well the arm was put in the middle of its range."""
-LOAD_SWEEP_FITTED_DEG: Final = {"shoulder_lift": -20.1}
-"""shoulder_lift of the `load_sweep` pose [deg], fitted to the 100 g run's shoulder_lift Present_Load (0.050) by
-`python scripts/fit_load_sweep_pose.py`: a regression guard on that run; the 500 g and 800 g runs validate it."""
+LOAD_SWEEP_FITTED_DEG: Final = {"shoulder_lift": 8.9, "elbow_flex": 52.3, "wrist_flex": -69.1}
+"""The `load_sweep` pose [deg] where it departs from the logged goals, by `python scripts/fit_load_sweep_pose.py`:
+shoulder_lift and elbow_flex fitted to the 100 g and 800 g runs' shoulder_lift and elbow_flex Present_Load (a
+regression guard on those runs; the 500 g run validates them); wrist_flex set so the thread is tied at the height
+of the shoulder's axis, where the loaded arm's measured sag (8° at 800 g) leaves the lever unchanged. The upper arm
+leans 23° forward, the forearm points down and forward, the gripper is level, 12 cm above the table."""
 
 
 def _load_sweep_pose() -> np.ndarray:
@@ -45,7 +48,7 @@ POSES: Final[dict[str, np.ndarray]] = {
     "straight_out": np.radians([0.0, 76.03, -73.31, -5.73, 0.0, 0.0]),
     # A raised working pose, TCP 17 cm over the table: the centre of the multisine motion.
     "ready": np.radians([0.0, -30.0, 20.0, 40.0, 0.0, 20.0]),
-    # The public SO-101 load sweep's hold: the loaded arm's logged goals, shoulder_lift fitted (upper arm 6° back).
+    # The public SO-101 load sweep's hold: the loaded arm's logged goals, shoulder_lift, elbow_flex and wrist_flex fitted.
     "load_sweep": _load_sweep_pose(),
 }
 

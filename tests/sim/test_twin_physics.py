@@ -90,13 +90,6 @@ MEASURED_PEAK_C = {0.1: 37, 0.5: 48}
 """Peak after the 30-minute hold (the 800 g run was stopped at 65 °C, at 27.8 min)."""
 MEASURED_LOAD = {0.1: 0.050, 0.5: 0.129, 0.8: 0.217}
 """Mean Present_Load of shoulder_lift (0.1 % duty counts / 1000)."""
-SECOND_GENERATION_HOLD = pytest.mark.xfail(
-    strict=True,
-    reason="known discrepancy, to fix (not a loosened check): in the fitted load_sweep pose the 12 V twin holds 800 g "
-    "at 0.220 duty over 10-300 s against the measured 0.202 (the arm sags under the load and the thread's lever grows), "
-    "and its elbow_flex carries 0.23 against the measured 0.137, so it heats faster: 43 / 51 / 65 / 63 °C at "
-    "302 / 604 / 1302 / 1654 s against 41 / 48 / 60 / 64, first-order tau 14 min against 28 (see docs/servo-model.md)",
-)
 
 
 def _sweep_hold(args: tuple[float, str]) -> tuple[float, str]:
@@ -125,7 +118,6 @@ def _lift(log, channel: str) -> tuple[np.ndarray, np.ndarray]:
     return log.frame["timestamp"].to_numpy(), log.channel(channel)[:, 1]
 
 
-@SECOND_GENERATION_HOLD
 @pytest.mark.slow
 def test_an_800_g_hold_heats_shoulder_lift_like_the_measured_arm_within_3_kelvin(sweep):
     # First generation (fps 5, 5 ms step): 40 / 46 / 57 / 61 °C against the measured 41 / 48 / 60 / 64; in the upright
@@ -136,7 +128,7 @@ def test_an_800_g_hold_heats_shoulder_lift_like_the_measured_arm_within_3_kelvin
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("payload_kg", [0.5, pytest.param(0.8, marks=SECOND_GENERATION_HOLD)])
+@pytest.mark.parametrize("payload_kg", [0.5, 0.8])
 def test_the_heating_time_constant_is_tens_of_minutes(sweep, payload_kg):
     t, temperature = _lift(sweep[payload_kg], "temperature")
     settled = t > 10
