@@ -37,7 +37,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from lerobot_tear.servo.model import ServoModel
-from lerobot_tear.sim.poses import LOAD_SWEEP_LOGGED, pose
+from lerobot_tear.sim.poses import LOAD_SWEEP_LOGGED
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
 from lerobot_tear.so101 import JOINTS
 

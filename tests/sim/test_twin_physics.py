@@ -90,12 +90,16 @@ MEASURED_PEAK_C = {0.1: 37, 0.5: 48}
 """Peak after the 30-minute hold (the 800 g run was stopped at 65 °C, at 27.8 min)."""
 MEASURED_LOAD = {0.1: 0.050, 0.5: 0.129, 0.8: 0.217}
 """Mean Present_Load of shoulder_lift (0.1 % duty counts / 1000)."""
+MEASURED_FIRST_10_S_LOAD = {0.1: (0.050, 0.044), 0.5: (0.118, 0.086), 0.8: (0.196, 0.137)}
+"""Present_Load of (shoulder_lift, elbow_flex) over the first 10 s of each hold (the public raw files,
+Minko82/xlerobot-pro-data `A2/actuator_load/load_{100,500,800}g/servo_telemetry.csv`, `right_*`)."""
 
 
 def _sweep_hold(args: tuple[float, str]) -> tuple[float, str]:
     payload_kg, out = args
-    # A static hold: 10 ms physics steps and servo updates reproduce the 5 ms run's numbers (hold duty and current to
-    # register resolution, temperatures within one 1 °C LSB) at half the cost.
+    # A static hold: 10 ms physics steps and servo updates reproduce the twin's default 2 ms run with a fifth of
+    # the physics steps (at 800 g: case temperatures within 0.011 K, hold duty and current to register resolution;
+    # 20 ms steps drift 0.26 K; scripts/compare_sweep_timestep.py).
     config = SessionConfig(
         variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0,
         duration=1800, fps=5, timestep=0.01, servo_interval_s=0.01, out=Path(out),
@@ -121,7 +125,9 @@ def _lift(log, channel: str) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.slow
 def test_an_800_g_hold_heats_shoulder_lift_like_the_measured_arm_within_3_kelvin(sweep):
     # First generation (fps 5, 5 ms step): 40 / 46 / 57 / 61 °C against the measured 41 / 48 / 60 / 64; in the upright
-    # pose 43 / 53 / 68 / 62 (an overheat cut at 70 °C before 1654 s); in the fitted load_sweep pose 43 / 51 / 65 / 63.
+    # pose 43 / 53 / 68 / 62 (an overheat cut at 70 °C before 1654 s); with shoulder_lift alone fitted 43 / 51 / 65 / 63
+    # (elbow cut at 70 °C); in the load_sweep pose 41 / 48 / 59 / 62. A regression guard: the pose is fitted to the
+    # 800 g run's duty and the thermal network to its temperatures (the 500 g run is the held-out one).
     t, temperature = _lift(sweep[0.8], "temperature")
     for seconds, measured in MEASURED_800G_C.items():
         assert temperature[np.searchsorted(t, seconds)] == pytest.approx(measured, abs=3), seconds
@@ -138,8 +144,8 @@ def test_the_heating_time_constant_is_tens_of_minutes(sweep, payload_kg):
         return start + rise_c * (1 - np.exp(-(time_s - t[settled][0]) / tau_s))
 
     (rise_c, tau_s), _ = curve_fit(first_order, t[settled], temperature[settled], p0=(20.0, 1800.0))
-    # A first-order fit of the measured 800 g points gives τ ≈ 28 min (ΔT∞ ≈ 50 K); in the fitted load_sweep pose the
-    # twin gives 19 min (500 g) and 14 min (800 g; 11 min in the upright pose, cut by the overheat protection at 70 °C).
+    # A first-order fit of the measured 800 g points gives τ ≈ 28 min (ΔT∞ ≈ 50 K); in the load_sweep pose the twin
+    # gives 18.5 min (500 g) and 21 min (800 g; 14 min with shoulder_lift alone fitted, 11 min in the upright pose).
     # A 30-minute record constrains τ only loosely, hence the range.
     assert 15.0 <= tau_s / 60.0 <= 45.0
     assert rise_c > 0
@@ -147,7 +153,7 @@ def test_the_heating_time_constant_is_tens_of_minutes(sweep, payload_kg):
 
 @pytest.mark.slow
 def test_the_steady_temperature_rises_with_load_as_in_the_measured_sweep(sweep):
-    # First generation: 34 / 45 / 63 °C after 30 min; upright pose 38 / 52 / 70; fitted load_sweep pose 36 / 49 / 68,
+    # First generation: 34 / 45 / 63 °C after 30 min; upright pose 38 / 52 / 70; load_sweep pose 36 / 48 / 64,
     # against the measured peaks 37 / 48 / 65 (the 800 g run was stopped at 65 °C after 27.8 min). The 100 g servo barely heats; its measured peak mostly reflects
     # where that servo idled (the unloaded control arm read 33-39 °C), hence the wider tolerance.
     peaks = {kg: _lift(log, "temperature")[1].max() for kg, log in sweep.items()}
@@ -159,9 +165,9 @@ def test_the_steady_temperature_rises_with_load_as_in_the_measured_sweep(sweep):
 
 @pytest.mark.slow
 def test_the_hold_duty_matches_the_measured_present_load(sweep):
-    # Reproduced in the fitted load_sweep pose (shoulder_lift fitted to the 100 g run's Present_Load: a regression guard
-    # there, a validation at 500 g and 800 g): 0.053 / 0.143 / 0.220 duty against the measured mean Present_Load
-    # 0.050 / 0.129 / 0.217 (upright pose: 0.069 / 0.157 / 0.229).
+    # Reproduced in the load_sweep pose (fitted to the 100 g and 800 g runs' Present_Load: a regression guard there, a
+    # validation at 500 g): 0.057 / 0.138 / 0.200 duty against the measured mean Present_Load 0.050 / 0.129 / 0.217
+    # (upright pose: 0.069 / 0.157 / 0.229).
     settled = {}
     for kg, log in sweep.items():
         t, load = _lift(log, "load")
@@ -169,14 +175,31 @@ def test_the_hold_duty_matches_the_measured_present_load(sweep):
         assert settled[kg] == pytest.approx(MEASURED_LOAD[kg], abs=0.03), kg
     # What the gears alone decide, whatever the arm's own weight: each 100 g more (0.18 N·m at 0.186 m) is held
     # back-driven with η_b = 1/(1 + K_m) of its torque, 0.020 duty at 12 V; K_m comes from the datasheet stall
-    # torque, not from this sweep, whose 100 g → 500 g runs rise 0.0198 duty per 100 g. Reproduced: 0.0225.
+    # torque, not from this sweep, whose 100 g → 500 g runs rise 0.0198 duty per 100 g. Reproduced: 0.0203 (10-300 s means).
     per_100_g = (settled[0.5] - settled[0.1]) / 4
     assert per_100_g == pytest.approx((MEASURED_LOAD[0.5] - MEASURED_LOAD[0.1]) / 4, rel=0.15)
 
 
 @pytest.mark.slow
+def test_elbow_flex_carries_the_payload_as_the_measured_elbow_does(sweep):
+    # The measured elbow_flex duty rises 0.64x as fast with payload as shoulder_lift's: the payload's lever about the
+    # elbow is ≈ 0.12 m against 0.19 m about the shoulder. With shoulder_lift alone fitted the twin's elbow carried it
+    # as fully as the shoulder (0.061 / 0.151 / 0.226) and cut out at 70 °C; in the load_sweep pose 0.037 / 0.090 / 0.130.
+    # Fitted on the 100 g and 800 g runs (a regression guard there), validated at 500 g.
+    held = {}
+    for kg, log in sweep.items():
+        t = log.frame["timestamp"].to_numpy()
+        held[kg] = log.channel("load")[(t > 10) & (t < 300), 1:3].mean(axis=0)
+        assert held[kg][1] == pytest.approx(MEASURED_FIRST_10_S_LOAD[kg][1], abs=0.02), kg
+    rise = held[0.8] - held[0.1]
+    measured_rise = np.subtract(MEASURED_FIRST_10_S_LOAD[0.8], MEASURED_FIRST_10_S_LOAD[0.1])
+    assert rise[1] / rise[0] == pytest.approx(measured_rise[1] / measured_rise[0], abs=0.1)
+    assert sweep[0.8].channel("temperature")[:, 2].max() < 60  # the 800 g elbow warms to 52 °C, far from its 70 °C cut
+
+
+@pytest.mark.slow
 def test_present_current_reads_the_supply_side_current_measured_in_the_sweep(sweep):
-    # Reproduced mean Present_Current counts 1.1 / 8.5 / 17.4 against the measured 1.5 / 9.9 / 25.6: the
+    # Reproduced mean Present_Current counts 1.3 / 7.9 / 17.0 against the measured 1.5 / 9.9 / 25.6: the
     # register reads duty·i (a supply-side shunt), far below the motor current torque/kt would need.
     measured = {0.1: 1.5, 0.5: 9.9, 0.8: 25.6}
     for kg, log in sweep.items():
