@@ -1,11 +1,11 @@
-"""Check that coarser physics steps reproduce the twin's load-sweep hold (its default 2 ms step) closely enough.
+"""Check that coarser physics steps (and control rates) reproduce the twin's load-sweep hold closely enough.
 
-    python scripts/compare_sweep_timestep.py                        # 800 g, 30 min, steps 2 / 10 / 20 ms
-    python scripts/compare_sweep_timestep.py --payload_kg=0.5 --steps_ms=2,20
+    python scripts/compare_sweep_timestep.py                        # 800 g, 30 min, steps 2 / 10 / 20 ms at 5 Hz
+    python scripts/compare_sweep_timestep.py --payload_kg=0.5 --runs=2:5,10:5,10:1   # step [ms]:control rate [Hz]
 
 `tests/sim/test_twin_physics.py` holds the public SO-101 load sweep (Minko82/xlerobot-pro-data, A2/actuator_load)
 for 30 simulated minutes per payload with a coarser physics step than the twin's default, to keep CI short. This
-runs the same hold at each step and compares, against the default step, the servo model's own (unquantised) case
+runs the same hold at each step and control rate and compares, against the default step, the servo model's own (unquantised) case
 temperature of shoulder_lift and elbow_flex over the whole hold, and the mean Present_Load and Present_Current
 of shoulder_lift over 10-300 s. The test's tolerances are 3 K on temperature and 0.03 duty: a coarser step is
 admissible only if it moves the temperatures by well under the registers' 1 °C resolution (0.2 K here).
@@ -56,11 +56,11 @@ class CaseTemperatureSink:
         pass
 
 
-def hold(payload_kg: float, step_s: float, seconds: float, out: Path) -> tuple[np.ndarray, np.ndarray, Path]:
+def hold(payload_kg: float, step_s: float, fps: int, seconds: float, out: Path) -> tuple[np.ndarray, np.ndarray, Path]:
     """The test's sweep hold at physics step `step_s`, the servos updated every step (or at the twin's default
     interval, if longer); returns (times, case temperatures, log)."""
     config = SessionConfig(
-        variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0, duration=seconds, fps=5,
+        variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0, duration=seconds, fps=fps,
         out=out, scenario=HoldScenario(pose="load_sweep", payload_kg=payload_kg, lever_m=0.186),
         timestep=step_s, servo_interval_s=max(step_s, SessionConfig.servo_interval_s),
     )  # fmt: skip
@@ -76,7 +76,7 @@ def hold(payload_kg: float, step_s: float, seconds: float, out: Path) -> tuple[n
         LockstepClock(twin, 1.0 / config.fps),
     )
     with driver:
-        loop.run(round(seconds * config.fps), progress=True, description=f"{step_s * 1000:g} ms step")
+        loop.run(round(seconds * config.fps), progress=True, description=f"{step_s * 1000:g} ms step, {fps} Hz")
     return np.array(temperatures.times), np.array(temperatures.case_c), out
 
 
@@ -84,14 +84,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--payload_kg", type=float, default=0.8)
     parser.add_argument("--seconds", type=float, default=1800.0)
-    parser.add_argument("--steps_ms", default="2,10,20", help="physics steps [ms] to compare; the first is the reference")
+    parser.add_argument(
+        "--runs", default="2:5,10:5,20:5", help="physics step [ms]:control rate [Hz] of each run; the first is the reference"
+    )
     args = parser.parse_args()
-    steps = [float(ms) / 1000 for ms in args.steps_ms.split(",")]
+    settings = [(float(ms) / 1000, int(hz)) for ms, hz in (run.split(":") for run in args.runs.split(","))]
     with tempfile.TemporaryDirectory() as folder:
-        runs = {s: hold(args.payload_kg, s, args.seconds, Path(folder) / f"{s}.parquet") for s in steps}
-        t_ref, case_ref, _ = runs[steps[0]]
-        print(f"{args.payload_kg} kg, {args.seconds:.0f} s; reference step {steps[0] * 1000:g} ms")
-        for step, (t, case, log) in runs.items():
+        runs = {
+            (step, fps): hold(args.payload_kg, step, fps, args.seconds, Path(folder) / f"{step}_{fps}.parquet")
+            for step, fps in settings
+        }
+        t_ref, case_ref, _ = runs[settings[0]]
+        print(f"{args.payload_kg} kg, {args.seconds:.0f} s; reference: {settings[0][0] * 1000:g} ms step, {settings[0][1]} Hz")
+        for (step, fps), (t, case, log) in runs.items():
             frame = read_telemetry_log(log)
             window = (frame.frame["timestamp"].to_numpy() > 10) & (frame.frame["timestamp"].to_numpy() < 300)
             load = frame.channel("load")[window, 1].mean()
@@ -100,7 +105,7 @@ def main() -> None:
             for joint, k in JOINTS_COMPARED.items():
                 deviation = np.abs(np.interp(t_ref, t, case[:, k]) - case_ref[:, k]).max()
                 cells.append(f"{joint} max |ΔT_case| {deviation:.3f} K (final {case[-1, k]:.2f} °C)")
-            print(f"  {step * 1000:>4g} ms: " + "; ".join(cells) + f"; shoulder_lift load {load:.4f}, current {current * 1000:.1f} mA")
+            print(f"  {step * 1000:>4g} ms, {fps} Hz: " + "; ".join(cells) + f"; shoulder_lift load {load:.4f}, current {current * 1000:.1f} mA")
 
 
 if __name__ == "__main__":
