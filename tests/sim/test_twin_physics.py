@@ -99,10 +99,12 @@ def _sweep_hold(args: tuple[float, str]) -> tuple[float, str]:
     payload_kg, out = args
     # A static hold: 10 ms physics steps and servo updates reproduce the twin's default 2 ms run with a fifth of
     # the physics steps (at 800 g: case temperatures within 0.011 K, hold duty and current to register resolution;
-    # 12.5, 15 and 20 ms steps drift 0.29, 0.30 and 0.26 K; scripts/compare_sweep_timestep.py).
+    # 12.5, 15 and 20 ms steps drift 0.29, 0.30 and 0.26 K), and a 1 Hz control rate, the sweep's own logging rate,
+    # the 5 Hz run within 0.037 K for about a fifth less CPU (scripts/compare_sweep_timestep.py). The numbers quoted
+    # in the tests below are from the 5 Hz run.
     config = SessionConfig(
         variant="sts3215_c018", supply_v=12.0, ambient_c=24.4, initial_temperature_c=33.0,
-        duration=1800, fps=5, timestep=0.01, servo_interval_s=0.01, out=Path(out),
+        duration=1800, fps=1, timestep=0.01, servo_interval_s=0.01, out=Path(out),
         scenario=HoldScenario(pose="load_sweep", payload_kg=payload_kg, lever_m=0.186),
     )  # fmt: skip
     record_session(config, progress=False)
