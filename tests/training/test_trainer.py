@@ -5,10 +5,12 @@ import json
 import math
 import shutil
 
+import draccus
 import pytest
 import torch
 from safetensors.torch import load_file
 
+from lerobot_tear.degradation.profiles import TIER_RECIPES
 from lerobot_tear.tear.modeling_tear import TeARAdapter
 from lerobot_tear.training.checkpoint import load_training_state
 from lerobot_tear.training.config import AdapterOptions, TrainConfig
@@ -219,6 +221,19 @@ def test_resuming_refuses_settings_that_would_train_differently(dataset, tmp_pat
         train(tiny_run(dataset, out, steps=30, resume=True), progress=False)
 
 
+def test_a_checkpoint_saved_before_the_tiers_flag_existed_resumes_as_the_papers_tiers(dataset, tmp_path):
+    out = tmp_path / "run"
+    train(tiny_run(dataset, out, steps=10), progress=False)
+    saved_config = out / "last" / "train_config.json"
+    flags = json.loads(saved_config.read_text())
+    del flags["tiers"]
+    saved_config.write_text(json.dumps(flags))
+
+    assert train(tiny_run(dataset, out, steps=10, resume=True), progress=False).resumed_from_step == 10
+    with pytest.raises(TrainingInputError, match=r"tiers: checkpoint 'paper', now 'per_channel'"):
+        train(tiny_run(dataset, out, steps=10, tiers="per_channel", resume=True), progress=False)
+
+
 def test_resuming_refuses_demonstrations_that_changed(tmp_path):
     positions, goals, episode_index = smooth_demonstrations(n_episodes=3, frames=40)
     log = write_log(tmp_path / "demos.parquet", positions, goals, episode_index)
@@ -242,6 +257,20 @@ def test_a_new_run_never_overwrites_an_existing_one_and_resume_needs_a_checkpoin
         train(tiny_run(dataset, out, resume=True), progress=False)
 
 
+def test_per_channel_tiers_are_a_flag_and_the_report_names_them_with_an_error_for_each(dataset, tmp_path):
+    repo_id, root = dataset
+    flags = [f"--dataset.repo_id={repo_id}", f"--dataset.root={root}", f"--output_dir={tmp_path / 'run'}"]
+    config = draccus.parse(TrainConfig, args=[*flags, "--tiers=per_channel", "--val_fraction=0.2"])
+    config.adapter, config.steps, config.batch_size = TINY_ADAPTER, 2, 64
+
+    train(config, progress=False)
+
+    saved = json.loads((tmp_path / "run" / "training_report.json").read_text())
+    assert saved["tiers"] == "per_channel"
+    assert list(saved["val_target_error_by_tier"]) == list(TIER_RECIPES["per_channel"])
+    assert saved["train_samples"] == 22 * 5 * 40
+
+
 def test_a_batch_larger_than_the_augmented_data_is_refused(dataset, tmp_path):
     with pytest.raises(
         TrainingInputError, match=r"--batch_size=1000 exceeds the 800 tier-augmented training"
@@ -256,6 +285,7 @@ def test_a_batch_larger_than_the_augmented_data_is_refused(dataset, tmp_path):
         ({"steps": 0}, r"--steps=0 must be a positive integer"),
         ({"lr": -1.0}, r"--lr=-1\.0 must be a finite number > 0"),
         ({"val_fraction": 1.0}, r"--val_fraction=1\.0 must be in \[0, 1\)"),
+        ({"tiers": "single"}, r"--tiers='single' is not one of \['paper', 'per_channel'\]"),
     ],
 )
 def test_bad_settings_are_refused_naming_the_flag(dataset, tmp_path, overrides, message):
