@@ -46,8 +46,11 @@ from lerobot_tear.sim.twin import So101Twin, TwinConfig
 STATIC_CHANNELS = ("load", "current")
 REST_SPEED_DEG_S = 2.0
 """A joint moving slower than this (and its goal too) is at rest."""
-SETTLE_S = 1.0
-"""The whole arm must have been at rest this long before a row is a hold: the motion's inertia has died out."""
+SETTLE_S = 10.0
+"""The whole arm must have been at rest this long before a row is a hold. The balance assumes the back-driven
+edge, where a loaded hold comes to rest as it sags; a pause within a motion session can rest anywhere in the
+friction band (after the identification session's 8 s gravity hold, a payload absorbed that offset and was
+named in data with only a hidden latency), so pauses shorter than this are not holds."""
 POSE_RESOLUTION_RAD = 1e-3
 """Poses closer than this share one gravity computation."""
 

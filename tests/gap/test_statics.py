@@ -56,17 +56,18 @@ def test_the_balance_reproduces_the_twins_own_loaded_hold(balance):
     means = held_means(balance, f"+payload,payload:mass_kg={MASS_KG}")
     loaded = [balance.data.joints.index(j) for j in ("shoulder_lift", "elbow_flex")]
     measured, predicted = means["load"][:, loaded]
-    assert measured == pytest.approx([0.14, 0.15], abs=0.02)  # the twin's hold: Present_Load 0.141, 0.149
-    assert predicted == pytest.approx(measured, abs=0.012)  # at the gears' back-driven edge: 0.134, 0.142
+    # the twin's hold at the fitted load_sweep pose (docs/servo-model.md: duty 0.138, 0.090 at 500 g)
+    assert measured == pytest.approx([0.138, 0.090], abs=0.02)
+    assert predicted == pytest.approx(measured, abs=0.012)  # at the gears' back-driven edge: 0.137, 0.091
     measured, predicted = means["current"][:, loaded]
-    assert predicted == pytest.approx(measured, abs=0.008)  # Present_Current 0.052, 0.058 A against 0.047, 0.052
+    assert predicted == pytest.approx(measured, abs=0.008)  # Present_Current 0.049, 0.022 A against 0.049, 0.021
 
 
 def test_without_the_weight_the_balance_falls_short_by_the_weights_torque(balance):
     means = held_means(balance, "")
     shoulder = balance.data.joints.index("shoulder_lift")
     measured, predicted = means["load"][:, shoulder]
-    assert measured - predicted > 0.08  # 0.141 against the bare arm's 0.034
+    assert measured - predicted > 0.08  # 0.139 against the bare arm's 0.037
 
 
 def test_a_hidden_payload_is_named_from_the_holds_load_with_its_torque(hold, tmp_path):
