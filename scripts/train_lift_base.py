@@ -12,10 +12,18 @@
            --policy.pretrained_backbone_weights=null --policy.dim_model=64 --policy.n_heads=4 \\
            --policy.dim_feedforward=256 --policy.n_encoder_layers=2 --policy.n_decoder_layers=1 \\
            --policy.use_vae=false --policy.chunk_size=20 --policy.n_action_steps=10 \\
-           --policy.optimizer_lr=5e-4 --batch_size=64 --steps=STEPS --save_freq=STEPS --num_workers=1 \\
+           --policy.optimizer_lr=5e-4 \\
+           --policy.normalization_mapping='{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}' \\
+           --batch_size=64 --steps=STEPS --save_freq=STEPS --num_workers=1 \\
            --output_dir=outputs/train/act_lift_base
 
-   ACT with the joint positions and the cube pose as inputs, no cameras: a deterministic expert needs no
+   ACT with the joint positions and the cube pose as inputs, no cameras. `normalization_mapping` adds ENV:
+   ACT's default maps only VISUAL, STATE and ACTION, so LeRobot's normalizer passes
+   `observation.environment_state` through raw (IDENTITY for an unmapped feature type), and the cube's
+   position, which varies by ~1.7 cm (std) across episodes, reaches the network as a signal ~60x smaller than
+   the normalised joints: the first base trained without it reproduced ~13 % of the expert's spread of
+   shoulder_pan across cube placements at the first frame (`scripts/diagnose_lift_base.py`) and lifted 4/20.
+   A deterministic expert needs no
    CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at 30 Hz); a 64-wide trunk
    (172 K parameters). 1000 steps: 23 min on the shared 2-core machine under a load average of 12-16 (5
    steps/s when it was quiet, so about 4 min); LeRobot's data loading, not the model, takes two thirds of
@@ -51,6 +59,7 @@ ACT_FLAGS = [
     "--policy.chunk_size=20",
     "--policy.n_action_steps=10",
     "--policy.optimizer_lr=5e-4",
+    '--policy.normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}',
     "--batch_size=64",
     "--num_workers=1",
 ]
