@@ -1,6 +1,6 @@
 """Train the ACT base policy for the lift task with LeRobot's own `lerobot-train`; ship it in checkpoints/.
 
-    python scripts/train_lift_base.py                    # 100 demos, the command below, -> checkpoints/act_lift_base
+    python scripts/train_lift_base.py                    # 100 demos, 500 steps, -> checkpoints/act_lift_base
     python scripts/train_lift_base.py --steps=200 --out=outputs/act_small
 
 1. Records the demonstrations unless `--dataset_root` holds them: `lerobot-tear demos` (100 scripted-expert
@@ -23,12 +23,12 @@
    position, which varies by ~1.7 cm (std) across episodes, reaches the network as a signal ~60x smaller than
    the normalised joints: the first base trained without it reproduced ~13 % of the expert's spread of
    shoulder_pan across cube placements at the first frame (`scripts/diagnose_lift_base.py`) and lifted 4/20.
-   A deterministic expert needs no
-   CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at 30 Hz); a 64-wide trunk
-   (172 K parameters). 1000 steps: 23 min on the shared 2-core machine under a load average of 12-16 (5
-   steps/s when it was quiet, so about 4 min); LeRobot's data loading, not the model, takes two thirds of
-   each step. ACT's optimiser keeps its learning rate constant (no scheduler), so the checkpoint at step N
-   of a longer run is the run with `--steps=N` (the shipped one is step 1000 of a run stopped there).
+   A deterministic expert needs no CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at
+   30 Hz); a 64-wide trunk (172 K parameters). 500 steps (the shipped base; it lifts 16/20 cool,
+   checkpoints/act_lift_base/README.md): 4-5 min on the shared 2-core machine at a load average of 4-6;
+   LeRobot's data loading, not the model, takes most of each step. ACT's optimiser keeps its learning rate
+   constant (no scheduler), so the checkpoint at step N of a longer run is the run with `--steps=N` (the
+   shipped one is step 500 of a run stopped there).
 3. Copies the last checkpoint's `pretrained_model` (config.json, model.safetensors, processor files) to `--out`.
 """
 
@@ -96,7 +96,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
     parser.add_argument("--episodes", type=int, default=100, help="demonstrations to record if none are there")
-    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--save_freq", type=int, default=None, help="also keep every N-th step's checkpoint")
     parser.add_argument("--output_dir", type=Path, default=Path("outputs/train/act_lift_base"))
     parser.add_argument("--out", type=Path, default=CHECKPOINTS / "act_lift_base")
