@@ -217,11 +217,11 @@ def test_acceptance_tear_reproduces_the_base_trajectory_bit_for_bit_under_nomina
 
 
 def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run):
-    """Measured (docs/results.md): the ACT base lifts no stressed episode of seed 101, TeAR lifts TV_mod's
-    (1/7 = 14 % against 0 %). At 2 seeds x 3 episodes TeAR gains +4.8 pp over the base, bootstrap 95 %
-    interval [-4.8, +14.3]: the sign holds, significance does not, and TV_mod carries it. With the scripted
-    expert as the base TeAR loses (57 % against 86 % at seed 101): the expert recovers on its own and the
-    adapter over-corrects the temperature-only conditions, which its training tiers never contain."""
+    """Measured (docs/results.md): the ACT base (cube pose normalised, 500 steps) lifts no stressed episode of
+    seed 101, TeAR lifts T_mod's (1/7 = 14 % against 0 %). At 3 seeds x 3 episodes TeAR gains +14.3 pp over the
+    base, bootstrap 95 % interval [+6.3, +23.8], most of it under T_mod (5/9 against 0/9); it gains nothing
+    under stall, TV_mod and TCV_mod. With the scripted expert as the base TeAR loses (57 % against 86 % at seed
+    101): the expert recovers on its own and the adapter over-corrects the temperature-only conditions."""
     summary, _ = reduced_run
     table = summary["table"]["action"]
     base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
