@@ -4,7 +4,7 @@
 
 For every demonstration frame the policy predicts its action chunk from the recorded observation (teacher
 forcing); the script prints the chunk's mean absolute error against the expert's next actions [deg, gripper
-0-100] by episode second, and how much of the expert's spread across episodes (the cube's placement) the
+0-100] by episode second and by the cube's distance, and how much of the expert's spread across episodes (the cube's placement) the
 policy reproduces at the first frame, where every episode starts from the same arm pose and only
 `observation.environment_state` tells the episodes apart. A policy that ignores the cube pose predicts the
 same chunk for every episode at frame 0 (ratio 0); one that follows it, the expert's spread (ratio 1).
@@ -20,6 +20,9 @@ import pyarrow.parquet as pq
 import torch
 
 from lerobot_tear.evaluation.policies import LeRobotPolicy
+
+FAR_X_M = 0.20
+"""Cube centres at least this far in front of the arm [m]: the far third of the lift task's [0.16, 0.22] m."""
 
 
 def load_frames(dataset_root: Path) -> dict[str, np.ndarray]:
@@ -73,6 +76,10 @@ def main() -> None:
     for s in np.unique(second):
         rows = second == s
         print(f"  {s:2d}-{s + 1:2d} s: {error[rows][inside[rows]].mean():6.2f}   ({rows.sum()} frames)")
+    far = frames["env"][:, 0] >= FAR_X_M
+    print(f"  by the cube's distance (its centre x at each frame; x >= {FAR_X_M} m is the far third of the range):")
+    for name, rows in ((f"x <  {FAR_X_M} m", ~far), (f"x >= {FAR_X_M} m", far)):
+        print(f"    {name:12s} {error[rows][inside[rows]].mean():6.2f}   ({rows.sum()} frames)")
     first = frames["frame"] == 0
     spread_expert = expert[first].std(axis=0)  # [chunk, 6] across episodes
     spread_policy = predicted[first].std(axis=0)
