@@ -30,7 +30,9 @@ def load_frames(dataset_root: Path) -> dict[str, np.ndarray]:
     table = pq.read_table(sorted((dataset_root / "data").rglob("*.parquet")))
     return {
         "state": np.stack(table["observation.state"].to_numpy(zero_copy_only=False)).astype(np.float32),
-        "env": np.stack(table["observation.environment_state"].to_numpy(zero_copy_only=False)).astype(np.float32),
+        "env": np.stack(table["observation.environment_state"].to_numpy(zero_copy_only=False)).astype(
+            np.float32
+        ),
         "action": np.stack(table["action"].to_numpy(zero_copy_only=False)).astype(np.float32),
         "episode": table["episode_index"].to_numpy(),
         "frame": table["frame_index"].to_numpy(),
@@ -48,7 +50,9 @@ def predicted_chunks(policy: LeRobotPolicy, state: np.ndarray, env: np.ndarray) 
             }
             normalized = policy.policy.predict_action_chunk(policy.preprocessor(batch))
             n, chunk, dim = normalized.shape
-            chunks.append(policy.postprocessor(normalized.reshape(n * chunk, dim)).reshape(n, chunk, dim).numpy())
+            chunks.append(
+                policy.postprocessor(normalized.reshape(n * chunk, dim)).reshape(n, chunk, dim).numpy()
+            )
     return np.concatenate(chunks)
 
 
@@ -61,7 +65,9 @@ def expert_chunks(frames: dict[str, np.ndarray], chunk: int) -> tuple[np.ndarray
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("policy", type=Path)
     parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
     args = parser.parse_args()
@@ -72,12 +78,16 @@ def main() -> None:
     expert, inside = expert_chunks(frames, predicted.shape[1])
     error = np.abs(predicted - expert).mean(axis=2)  # [n, chunk], mean over the six joints
     second = frames["frame"] // 30
-    print(f"{args.policy}: teacher-forced chunk error |predicted - expert| by episode second (mean of 6 joints)")
+    print(
+        f"{args.policy}: teacher-forced chunk error |predicted - expert| by episode second (mean of 6 joints)"
+    )
     for s in np.unique(second):
         rows = second == s
         print(f"  {s:2d}-{s + 1:2d} s: {error[rows][inside[rows]].mean():6.2f}   ({rows.sum()} frames)")
     far = frames["env"][:, 0] >= FAR_X_M
-    print(f"  by the cube's distance (its centre x at each frame; x >= {FAR_X_M} m is the far third of the range):")
+    print(
+        f"  by the cube's distance (its centre x at each frame; x >= {FAR_X_M} m is the far third of the range):"
+    )
     for name, rows in ((f"x <  {FAR_X_M} m", ~far), (f"x >= {FAR_X_M} m", far)):
         print(f"    {name:12s} {error[rows][inside[rows]].mean():6.2f}   ({rows.sum()} frames)")
     first = frames["frame"] == 0
