@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import NormalizationMode
 from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.policies.act.modeling_act import ACTPolicy
 from lerobot.policies.factory import make_policy, make_pre_post_processors
@@ -42,6 +43,21 @@ def test_the_act_base_is_a_lerobot_checkpoint_whose_features_are_the_lift_env_s(
     assert dict(policy.config.input_features) == {key: features[key] for key in policy.config.input_features}
     assert set(policy.config.input_features) == {"observation.state", "observation.environment_state"}
     assert policy.config.output_features["action"].shape == features["action"].shape
+
+
+def test_the_act_base_normalises_the_cube_pose_it_must_follow():
+    """ACT's default mapping has no ENV entry, and LeRobot's normaliser passes an unnamed feature type through
+    raw: the first base trained so saw the cube's position (std 1.7 cm) ~60x weaker than the joints and lifted
+    4/20 (checkpoints/act_lift_base/README.md). The shipped base's preprocessor puts a cube one standard
+    deviation of the placement range off the centre at about ±1."""
+    config = PreTrainedConfig.from_pretrained(ACT_BASE)
+    config.device = "cpu"
+    assert config.normalization_mapping["ENV"] is NormalizationMode.MEAN_STD
+    preprocessor, _ = make_pre_post_processors(config, pretrained_path=str(ACT_BASE))
+    # Cube centres are uniform over 6 cm in x and in y (docs/lift-task.md): std 0.06/sqrt(12) = 1.73 cm.
+    cube = torch.tensor([[0.19 + 0.0173, 0.0 - 0.0173, 0.0125, 1.0, 0.0, 0.0, 0.0]])
+    batch = preprocessor({"observation.state": torch.zeros(1, 6), "observation.environment_state": cube})
+    np.testing.assert_allclose(batch["observation.environment_state"][0, :2].numpy(), [1.0, -1.0], atol=0.15)
 
 
 def test_the_act_base_s_first_action_heads_where_the_expert_s_does():
