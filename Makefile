@@ -5,6 +5,6 @@
 demo:
 	@scripts/in_venv.sh lerobot-tear demo
 
-## Run the whole test suite, on two pytest-xdist workers (tests/conftest.py says how tests are grouped).
+## Run the whole test suite.
 test:
-	@scripts/in_venv.sh python -m pytest -n 2
+	@scripts/in_venv.sh python -m pytest

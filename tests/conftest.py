@@ -16,10 +16,6 @@
   are tiny and run at batch 1 as deployed; on a shared two-core machine a second thread only waits on the
   first (measured 3-10x slower under load), and a fixed thread count also fixes the order of floating-point
   reductions behind the exact numbers some tests document.
-
-`make test` runs the suite on two pytest-xdist workers (`--dist loadgroup`). Each test file runs whole on one
-worker, so a module fixture is built once; the folders in `SHARED_SESSION_FOLDERS` run whole on one worker,
-so their costly session fixtures (a recorded twin session, a heating hold) are built once too.
 """
 
 import gc
@@ -35,19 +31,6 @@ import scservo_sdk as scs
 import torch
 
 from lerobot_tear.paths import CALIBRATION
-
-
-SHARED_SESSION_FOLDERS = ("gap", "health", "viz")
-"""Test folders whose session-scoped fixtures are shared by several of their files."""
-
-
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Group tests for xdist's `loadgroup` scheduling: by folder where session fixtures are shared, else by file."""
-    tests = Path(__file__).parent
-    for item in items:
-        path = item.path.relative_to(tests)
-        group = path.parts[0] if path.parts[0] in SHARED_SESSION_FOLDERS else path.as_posix()
-        item.add_marker(pytest.mark.xdist_group(group))
 
 
 @pytest.fixture(scope="module", autouse=True)
