@@ -11,7 +11,8 @@
            --policy.type=act --policy.device=cpu --policy.push_to_hub=false \\
            --policy.pretrained_backbone_weights=null --policy.dim_model=64 --policy.n_heads=4 \\
            --policy.dim_feedforward=256 --policy.n_encoder_layers=2 --policy.n_decoder_layers=1 \\
-           --policy.use_vae=false --policy.chunk_size=20 --policy.n_action_steps=10 \\
+           --policy.use_vae=false --policy.chunk_size=20 --policy.n_action_steps=1 \\
+           --policy.temporal_ensemble_coeff=0.01 \\
            --policy.optimizer_lr=5e-4 \\
            --policy.normalization_mapping='{"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}' \\
            --batch_size=64 --steps=STEPS --save_freq=STEPS --num_workers=1 \\
@@ -23,8 +24,12 @@
    position, which varies by ~1.7 cm (std) across episodes, reaches the network as a signal ~60x smaller than
    the normalised joints: the first base trained without it reproduced ~13 % of the expert's spread of
    shoulder_pan across cube placements at the first frame (`scripts/diagnose_lift_base.py`) and lifted 4/20.
-   A deterministic expert needs no CVAE (`use_vae=false`); 20-step chunks of which 10 are executed (1/3 s at
-   30 Hz); a 64-wide trunk (172 K parameters). 500 steps (the shipped base; it lifts 16/20 cool,
+   A deterministic expert needs no CVAE (`use_vae=false`); 20-step chunks (2/3 s at 30 Hz), a new one every
+   tick, blended by ACT's temporal ensembling (`temporal_ensemble_coeff=0.01`, the ACT paper's Algorithm 2
+   and default, Zhao et al. 2023; it requires `n_action_steps=1`); a 64-wide trunk (172 K parameters). Both
+   are inference settings: training is the same with them as without. Executing 10 of each chunk's 20 steps
+   instead, the same weights lift 4/16 far cubes (x >= 0.20 m, seeds 5000-5059), 1 step per chunk without
+   ensembling 4/16, with ensembling 13/16 (checkpoints/act_lift_base/README.md). 500 steps (the shipped base; it lifts 16/20 cool,
    checkpoints/act_lift_base/README.md): 4-5 min on the shared 2-core machine at a load average of 4-6;
    LeRobot's data loading, not the model, takes most of each step. ACT's optimiser keeps its learning rate
    constant (no scheduler), so the checkpoint at step N of a longer run is the run with `--steps=N` (the
@@ -57,7 +62,8 @@ ACT_FLAGS = [
     "--policy.n_decoder_layers=1",
     "--policy.use_vae=false",
     "--policy.chunk_size=20",
-    "--policy.n_action_steps=10",
+    "--policy.n_action_steps=1",
+    "--policy.temporal_ensemble_coeff=0.01",
     "--policy.optimizer_lr=5e-4",
     '--policy.normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MEAN_STD", "ENV": "MEAN_STD", "ACTION": "MEAN_STD"}',
     "--batch_size=64",

@@ -61,6 +61,17 @@ def test_the_act_base_normalises_the_cube_pose_it_must_follow():
     np.testing.assert_allclose(batch["observation.environment_state"][0, :2].numpy(), [1.0, -1.0], atol=0.15)
 
 
+def test_the_act_base_blends_a_new_chunk_every_tick_with_act_s_temporal_ensembling():
+    """Executing 10 steps of each 20-step chunk, the same weights lifted 0/8 far cubes (x >= 0.20 m) of
+    lerobot-eval's and the evaluation's seeds; ensembled with the ACT paper's weight 0.01, 6/8
+    (checkpoints/act_lift_base/README.md). A regression guard on the shipped setting, which LeRobot's ACT
+    accepts only with one executed step per chunk."""
+    config = PreTrainedConfig.from_pretrained(ACT_BASE)
+    assert (config.chunk_size, config.n_action_steps, config.temporal_ensemble_coeff) == (20, 1, 0.01)
+    policy = ACTPolicy.from_pretrained(ACT_BASE, config=config)
+    assert policy.temporal_ensembler.chunk_size == 20
+
+
 def test_the_act_base_s_first_action_heads_where_the_expert_s_does():
     """Its processors load from the folder, and on a cube placement it never saw (seed 0; the demonstrations
     use seeds from 100000) its first goal is within a few degrees of the scripted expert's."""
