@@ -217,11 +217,12 @@ def test_acceptance_tear_reproduces_the_base_trajectory_bit_for_bit_under_nomina
 
 
 def test_acceptance_tear_beats_the_base_over_the_stressed_conditions(reduced_run):
-    """Measured (docs/results.md): the ACT base (cube pose normalised, 500 steps) lifts no stressed episode of
-    seed 101, TeAR lifts T_mod's (1/7 = 14 % against 0 %). At 3 seeds x 3 episodes TeAR gains +14.3 pp over the
-    base, bootstrap 95 % interval [+6.3, +23.8], most of it under T_mod (5/9 against 0/9); it gains nothing
-    under stall, TV_mod and TCV_mod. With the scripted expert as the base TeAR loses (57 % against 86 % at seed
-    101): the expert recovers on its own and the adapter over-corrects the temperature-only conditions."""
+    """Measured (docs/results.md): the shipped ACT base (cube pose normalised, 500 steps, chunks temporally
+    ensembled) lifts seed 101's first episode cool and none of its stressed ones; TeAR lifts TC_mod's (1/7 =
+    14 % against 0 %). At 3 seeds x 3 episodes TeAR gains +20.6 pp over the base, bootstrap 95 % interval
+    [+11.1, +30.2], most of it under TC_mod (6/9) and T_mod (4/9) against 0/9; it gains nothing under stall,
+    brown and TCV_mod. With the scripted expert as the base TeAR loses (57 % against 86 % at seed 101): the
+    expert recovers on its own and the adapter over-corrects the temperature-only conditions."""
     summary, _ = reduced_run
     table = summary["table"]["action"]
     base = np.mean([table["cells"][c]["base"]["success_pct"] for c in STRESSED])
