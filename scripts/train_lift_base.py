@@ -29,8 +29,8 @@
    and default, Zhao et al. 2023; it requires `n_action_steps=1`); a 64-wide trunk (172 K parameters). Both
    are inference settings: training is the same with them as without. Executing 10 of each chunk's 20 steps
    instead, the same weights lift 4/16 far cubes (x >= 0.20 m, seeds 5000-5059), 1 step per chunk without
-   ensembling 4/16, with ensembling 13/16 (checkpoints/act_lift_base/README.md). 500 steps (the shipped base; it lifts 16/20 cool,
-   checkpoints/act_lift_base/README.md): 4-5 min on the shared 2-core machine at a load average of 4-6;
+   ensembling 4/16, with ensembling 13/16 (checkpoints/act_lift_base/README.md). 500 steps (the shipped
+   base; ensembled it lifts 19/20 cool on seeds 1000-1019, checkpoints/act_lift_base/README.md): 4-5 min on the shared 2-core machine at a load average of 4-6;
    LeRobot's data loading, not the model, takes most of each step. ACT's optimiser keeps its learning rate
    constant (no scheduler), so the checkpoint at step N of a longer run is the run with `--steps=N` (the
    shipped one is step 500 of a run stopped there).
