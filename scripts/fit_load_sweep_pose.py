@@ -17,7 +17,8 @@ cannot tell the payload's lever about the elbow from the arm's own weight. The p
 back-driven edge of the gears' friction, where the sweep's loaded joints sit (they creep down as they warm) and
 where the twin settles (`gear_efficiency`): |τ_m| = (|τ_load| − K_c·(1 − K_m))/(1 + K_m),
 duty = τ_m·R(T)/(kt(T)·V), with the 12 V model's own K_c, K_m, R(T), kt(T) and the twin's own gravity and payload
-torques.
+torques: the static balance the model-gap workflow fits a payload with (`lerobot_tear.gap.statics`:
+`resting_load_torque`, `ServoModel.backdriven_hold_duty`).
 
 Not fitted to the duty: wrist_flex. The duties hardly depend on it (the fit moves elbow_flex to keep the forearm's
 and gripper's weight where the duties need it), so it is set by the one more thing the sweep shows: at 800 g the
@@ -36,7 +37,7 @@ import mujoco
 import numpy as np
 from scipy.optimize import least_squares
 
-from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
+from lerobot_tear.gap.statics import resting_load_torque
 from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.sim.poses import LOAD_SWEEP_LOGGED
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
@@ -73,12 +74,8 @@ class HoldPredictor:
     def load_torque(self, q: np.ndarray, payload_kg: float) -> np.ndarray:
         """Gravity plus payload torque [N·m] on each joint with the arm at rest at `q`, the thread tied where
         its moment arm about shoulder_lift is `LEVER_M`, as the twin's `payload` effect ties it."""
-        twin = self.twin
-        twin.effects.payload.mass_kg = payload_kg
-        twin.set_joint_state(0, q)
-        twin.attach_payload()
-        gravity = -twin.data.qfrc_bias[: len(JOINTS)]
-        return gravity + twin.servos.external_torque()[0]
+        self.twin.effects.payload.mass_kg = payload_kg
+        return resting_load_torque(self.twin, q)
 
     def tie_height(self, q: np.ndarray) -> float:
         """Height [m] of the thread's tie point above the shoulder_lift axis, the arm at rest at `q`."""
@@ -89,20 +86,14 @@ class HoldPredictor:
         axis = mujoco.mj_name2id(twin.model, mujoco.mjtObj.mjOBJ_JOINT, "shoulder_lift")
         return float(world[2] - data.xanchor[axis][2])
 
-    def duty(self, torque_nm: np.ndarray, temperature_c: np.ndarray) -> np.ndarray:
-        """Duty holding `torque_nm` at the back-driven edge (`backdriven_motor_torque`), with the load's sign:
-        positive where the load pushes toward higher positions (Present_Load then reads positive, as every loaded
-        joint of the sweep does)."""
-        motor_nm = np.sign(torque_nm) * backdriven_motor_torque(self.model.effects, torque_nm)
-        resistance, kt = self.model.motor_constants(temperature_c)
-        return motor_nm * resistance / (kt * SUPPLY_V)
-
     def predict(self, q: np.ndarray, payload_kg: float) -> np.ndarray:
-        """Hold duty of `FITTED_JOINTS` in pose `q` with `payload_kg` on the thread."""
+        """Hold duty of `FITTED_JOINTS` in pose `q` with `payload_kg` on the thread, with the load's sign: positive
+        where the load pushes toward higher positions (Present_Load then reads positive, as every loaded joint of
+        the sweep does)."""
         torque = self.load_torque(q, payload_kg)
         joints = [JOINTS.index(joint) for joint in FITTED_JOINTS]
         temperatures = np.array([MEASURED[payload_kg][joint][1] for joint in FITTED_JOINTS])
-        return self.duty(torque[joints], temperatures)
+        return self.model.backdriven_hold_duty(torque[joints], temperatures, SUPPLY_V)
 
 
 def measured(payload_kg: float) -> np.ndarray:

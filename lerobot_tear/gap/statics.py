@@ -19,8 +19,9 @@ Neither `thermal_friction`'s grease scaling nor the firmware's loop enters: the 
 hold, not of how it was reached.
 
 Gravity comes from the twin's own MJCF (MuJoCo's bias force at zero speed) and a payload's torque from the
-`payload` effect's own attachment (`Payload.attach`), computed once per distinct pose and per unit mass, since
-the torque is linear in the mass.
+`payload` effect's own attachment (`Payload.attach`), both by `resting_load_torque`, computed once per distinct
+pose and per unit mass, since the torque is linear in the mass. The duty is `ServoModel.backdriven_hold_duty`;
+`scripts/fit_load_sweep_pose.py` fits the load sweep's pose with the same two functions.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from lerobot_tear.gap.replay import clone
 from lerobot_tear.gap.score import PROTECTION_BITS
 from lerobot_tear.paths import CALIBRATION
 from lerobot_tear.servo.control_table import PRESENT_LOAD_SIGN
-from lerobot_tear.servo.effects.mechanical import PayloadOutOfReach, backdriven_motor_torque
+from lerobot_tear.servo.effects.mechanical import PayloadOutOfReach
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
 from lerobot_tear.servo.replay import predicted_sensed_current_a, teacher_forced
 from lerobot_tear.servo.vector import ParameterVector
@@ -53,6 +54,17 @@ friction band (after the identification session's 8 s gravity hold, a payload ab
 named in data with only a hidden latency), so pauses shorter than this are not holds."""
 POSE_RESOLUTION_RAD = 1e-3
 """Poses closer than this share one gravity computation."""
+
+
+def resting_load_torque(twin: So101Twin, q: np.ndarray) -> np.ndarray:
+    """[joints] torque [N·m] on each joint of `twin`'s arm at rest at joint angles `q` [rad]: gravity (MuJoCo's
+    bias force at zero speed) plus the external torques of its effects, an enabled payload tied where this pose
+    gives it its lever (`PayloadOutOfReach` where the pose offers none)."""
+    twin.set_joint_state(0, q)
+    gravity = -twin.data.qfrc_bias[: len(q)]
+    if twin.effects.payload.enabled:
+        twin.attach_payload()
+    return gravity + twin.servos.external_torque()[0]
 
 
 def held_rows(data: GapData) -> np.ndarray:
@@ -107,12 +119,7 @@ class HoldBalance:
         """[poses, joints] torque [N·m] gravity puts on each joint of the bare arm at rest."""
         if self._gravity is None:
             twin = self._arm()
-            n = len(self.data.joints)
-            out = np.empty((len(self._poses), n))
-            for k, q in enumerate(self._poses):
-                twin.set_joint_state(0, q)
-                out[k] = -twin.data.qfrc_bias[:n]
-            self._gravity = out
+            self._gravity = np.array([resting_load_torque(twin, q) for q in self._poses]).reshape(self._poses.shape)
         return self._gravity
 
     def unit_payload(self, joint: str, lever_m: float) -> np.ndarray:
@@ -126,13 +133,11 @@ class HoldBalance:
             payload.mass_kg, payload.lever_m = 1.0, float(lever_m)
             twin = So101Twin(replace(self.twin_config, effects="", model=None), servo_model=model)
             out = np.full((len(self._poses), len(self.data.joints)), np.nan)
-            for k, q in enumerate(self._poses):
-                twin.set_joint_state(0, q)
+            for k, (q, gravity) in enumerate(zip(self._poses, self.gravity())):
                 try:
-                    twin.attach_payload()
+                    out[k] = resting_load_torque(twin, q) - gravity
                 except PayloadOutOfReach:
                     continue
-                out[k] = twin.servos.external_torque()[0]
             self._unit_payload[key] = out
         return self._unit_payload[key]
 
@@ -170,11 +175,9 @@ class HoldBalance:
             winding = teacher_forced(self.data.log, m, ("temperature",), conditions=conditions).winding_c
             winding = np.asarray(winding)[self.rows]
             torque = self.load_torque(m)
-            resistance, kt = m.motor_constants(winding)
             voltage = self._voltage[self.rows]
-            duty = np.sign(torque) * backdriven_motor_torque(m.effects, torque) * resistance / (kt * voltage)
             # the motor's duty opposes the load: Present_Load = PRESENT_LOAD_SIGN · duty reads with the load's sign
-            motor_duty = -duty
+            motor_duty = -m.backdriven_hold_duty(torque, winding, voltage)
             out["load"][k, self.rows] = PRESENT_LOAD_SIGN * motor_duty
             current = predicted_sensed_current_a(m, motor_duty, voltage, 0.0, winding)
             out["current"][k, self.rows] = np.abs(current)

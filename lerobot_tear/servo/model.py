@@ -61,6 +61,7 @@ from lerobot_tear.servo.control_table import (
 )
 from lerobot_tear.servo.effect import HOOKS, Effect
 from lerobot_tear.servo.effects import EffectSet
+from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
 from lerobot_tear.servo.firmware import Firmware
 from lerobot_tear.servo.kernel import (
     ENCODER_ZERO,
@@ -150,6 +151,15 @@ class ServoModel:
         for effect in self.effects.implementing("torque_constant"):
             kt = effect.torque_constant(kt, probe)
         return resistance, kt
+
+    def backdriven_hold_duty(self, load_torque_nm: Any, winding_c: Any, supply_v: Any) -> np.ndarray:
+        """Duty that holds `load_torque_nm` [N·m] on a joint at rest at the back-driven edge of its gears, with the
+        load's sign (positive where the load pushes toward higher positions): τ_m·R(T_w)/(kt(T_w)·V), τ_m from
+        `backdriven_motor_torque`. A loaded joint comes to rest there as it sags under the weight (the public
+        SO-101 load sweep's loaded joints creep down as they warm), so a hold's duty follows from its load torque."""
+        load = np.asarray(load_torque_nm, dtype=float)
+        resistance, kt = self.motor_constants(winding_c)
+        return np.sign(load) * backdriven_motor_torque(self.effects, load) * resistance / (kt * supply_v)
 
     def back_emf_constant(self, winding_c: Any, case_c: Any | None = None) -> Any:
         """Back-EMF constant [V·s/rad] at winding temperature(s) `winding_c`, through the enabled effects'
