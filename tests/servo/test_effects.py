@@ -5,6 +5,7 @@ import pytest
 
 from lerobot_tear.servo.effects import EffectSet, EffectSpecError
 from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
+from lerobot_tear.servo.model import ServoModel
 
 STABLE_NAMES = (
     "supply_sag", "copper_tempco", "kt_derating", "thermal_rc", "thermal_coupling", "ambient_drift",
@@ -75,3 +76,14 @@ def test_the_backdriven_edge_holds_a_load_with_less_motor_torque_than_the_load()
     assert held == pytest.approx([(0.9 - 0.03) / 1.4, (0.9 - 0.03) / 1.4, 0.0])  # 0.621 N·m; friction alone holds 0.02
     effects.apply({"gear_efficiency": {"enabled": False}, "coulomb_friction": {"enabled": False}})
     assert backdriven_motor_torque(effects, np.array([1.0])) == pytest.approx([1.0])
+
+
+def test_a_holds_duty_has_the_loads_sign_and_rises_as_the_winding_warms():
+    """duty = τ_m·R(T)/(kt(T)·V) at the back-driven edge: at 25 °C the motor's own R25 and kt25; at 65 °C the
+    copper's +0.393 %/K (IEC 60028) and the magnet's −0.12 %/K both raise it."""
+    model = ServoModel("sts3215_c018")
+    tau_m = backdriven_motor_torque(model.effects, np.array([1.0]))[0]
+    by_hand = tau_m * model.motor.r25_ohm / (model.motor.kt25_nm_per_a * 12.0)
+    assert model.backdriven_hold_duty(np.array([1.0, -1.0]), 25.0, 12.0) == pytest.approx([by_hand, -by_hand])
+    warm = model.backdriven_hold_duty(np.array([1.0]), 65.0, 12.0)[0]
+    assert warm / by_hand == pytest.approx((1 + 0.00393 * 40) / (1 - 0.0012 * 40))  # 22 % more duty
