@@ -103,10 +103,10 @@ NOT_RUN_HERE = {
                "starts from a model that knows the weight",
     "copper_tempco": "run with -copper_tempco (2026-12-18): not named. The teacher-forced screen fits alpha 0.00386 "
                      "1/K against 0.00393 and cuts shoulder_lift's teacher-forced current error 4× (0.023 → 0.0056 A "
-                     "RMS), but its training gain is 0.3 % against the screen's 2 %: the current's likelihood scale is "
-                     "the free-running replay's error, and a held joint rests anywhere in its gears' friction band, "
-                     "so the replay, restarted at the measured position, misses shoulder_lift's held current by a "
-                     "constant 0.07 A; weighed by that, the idle joints' one-count noise outweighs the copper term. "
+                     "RMS), but its training gain is 0.3 % against the screen's 2 %. Our reading: the current's likelihood "
+                     "scale is the free-running replay's error, and a held joint rests anywhere in its gears' friction "
+                     "band, so the replay, restarted at the measured position, misses shoulder_lift's held current by "
+                     "a constant 0.07 A; weighed by that, the copper term is small beside the idle joints' noise. "
                      "Its temperature, the other claimed channel, is set aside by the noise check from this start",
     "kt_derating": "run with -kt_derating: not named, free-running training gain 0 (1e-15). A hold's duty is set by "
                    "its position error in the gears' friction band, where the replay restarts, so a weaker torque "
