@@ -5,6 +5,7 @@
 demo:
 	@scripts/in_venv.sh lerobot-tear demo
 
-## Run the whole test suite.
+## Run the whole test suite: two pytest-xdist workers, then the `realtime` tests alone (tests/conftest.py says why).
 test:
-	@scripts/in_venv.sh python -m pytest
+	@scripts/in_venv.sh python -m pytest -n 2 --dist=loadfile -m "not realtime"
+	@scripts/in_venv.sh python -m pytest -m realtime

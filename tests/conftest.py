@@ -16,6 +16,12 @@
   are tiny and run at batch 1 as deployed; on a shared two-core machine a second thread only waits on the
   first (measured 3-10x slower under load), and a fixed thread count also fixes the order of floating-point
   reductions behind the exact numbers some tests document.
+
+`make test` runs the suite on two pytest-xdist workers, each test file whole on one worker (`--dist=loadfile`,
+so a module fixture is built once), then the tests marked `realtime` alone. Those run the bus emulator in real
+time inside a LeRobot console script (`lerobot-record`, `lerobot-rollout`), where no fixture can widen the
+reply window; with the second core busy with another worker the emulator thread was seen to miss it three
+times in a row (CI, December 2026), so they get the machine to themselves, as a real arm's bus would.
 """
 
 import gc

@@ -135,6 +135,7 @@ def test_lerobot_record_with_a_scripted_operator_and_tear_on_a_nominal_twin(chec
     assert_nominal_passes_through_bit_for_bit(log)
 
 
+@pytest.mark.realtime
 def test_lerobot_record_through_the_emulated_bus_on_a_hot_twin_and_interrupted(checkpoints, tmp_path):
     """Ctrl-C during the second episode: the dataset and the log beside it both end with the first one."""
     root = tmp_path / "record_hot"
@@ -199,6 +200,7 @@ def test_lerobot_rollout_of_act_with_both_cameras_on_a_hot_twin_saved_to_rerun(c
         assert set(log.channel("goal_pos")[:, j]) <= set(sent)
 
 
+@pytest.mark.realtime
 def test_lerobot_rollout_of_diffusion_through_the_emulated_bus_on_a_nominal_twin(checkpoints, tmp_path):
     root = tmp_path / "diffusion_nominal"
     rollout(
