@@ -18,10 +18,12 @@
   reductions behind the exact numbers some tests document.
 
 `make test` runs the suite on two pytest-xdist workers, each test file whole on one worker (`--dist=loadfile`,
-so a module fixture is built once), then the tests marked `realtime` alone. Those run the bus emulator in real
-time inside a LeRobot console script (`lerobot-record`, `lerobot-rollout`), where no fixture can widen the
-reply window; with the second core busy with another worker the emulator thread was seen to miss it three
-times in a row (CI, December 2026), so they get the machine to themselves, as a real arm's bus would.
+so a module fixture is built once), then the `realtime` tests alone: those whose bus emulator must answer in
+real time. They are every test that needs `patient_bus_client` (marked here) and those that run the emulator
+inside a LeRobot console script (`lerobot-record`, `lerobot-rollout`; marked where they are), where no fixture
+can widen the reply window. With the second core busy with another worker the emulator missed LeRobot's
+window three times in a row (CI, December 2026), so they get the machine to themselves, as a real arm's bus
+would.
 """
 
 import gc
@@ -37,6 +39,13 @@ import scservo_sdk as scs
 import torch
 
 from lerobot_tear.paths import CALIBRATION
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark `realtime` every test that needs the emulated bus to answer within LeRobot's reply window."""
+    for item in items:
+        if "patient_bus_client" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture(scope="module", autouse=True)
