@@ -7,5 +7,5 @@ demo:
 
 ## Run the whole test suite: two pytest-xdist workers, then the `realtime` tests alone (tests/conftest.py says why).
 test:
-	@scripts/in_venv.sh python -m pytest -n 2 --dist=loadfile -m "not realtime"
-	@scripts/in_venv.sh python -m pytest -m realtime
+	@scripts/in_venv.sh python -m pytest -n 2 --dist=loadfile -m "not realtime"; parallel=$$?; \
+	  scripts/in_venv.sh python -m pytest -m realtime && exit $$parallel
