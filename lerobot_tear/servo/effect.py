@@ -146,6 +146,11 @@ class Effect(Component):
     def reset_env(self, bank: ServoBank, env: int) -> None:
         """Clear one environment's state (that environment is being reset); default: nothing kept."""
 
+    def restore_env(self, bank: ServoBank, env: int, logged: dict[str, np.ndarray]) -> None:
+        """Set the state of one environment that a log's readings reveal, when a replay restarts it from a logged
+        row (`logged`: quantity → [servos] values read from that row, e.g. "duty", the model's signed duty);
+        default: the reset state stands."""
+
     @property
     def label(self) -> str:  # type: ignore[override]
         return self.name

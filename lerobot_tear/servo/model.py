@@ -641,6 +641,14 @@ class ServoBank:
         self._source_v[env] = volts
         self.v_bus[env] = volts
 
+    def restore_logged(self, env: int, logged: dict[str, np.ndarray]) -> None:
+        """Restart one environment's effect states from a logged row (`Effect.restore_env`), e.g. which side of its
+        backlash the gear teeth touch: a replay restarted in the wrong state drifts from the log for no physical
+        reason."""
+        for effect in self.effects:
+            if effect.enabled:
+                effect.restore_env(self, env, logged)
+
     def set_temperatures(self, env: int, case_c: np.ndarray, winding_c: np.ndarray | None = None) -> None:
         """Start one environment's servos at these temperatures [°C] (the winding at the case's unless given)."""
         self.case_c[env] = case_c

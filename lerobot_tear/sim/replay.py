@@ -1,7 +1,7 @@
 """Free-running replay: a telemetry log's goal positions played through the twin and its servo model.
 
 The log is cut into segments (`segment_s`, never across an episode boundary), each started from the logged
-state of its first row (joint angles, speeds, temperatures) and run as one environment of a batched twin,
+state of its first row (joint angles, speeds, temperatures, the side of any backlash its duty drives) and run as one environment of a batched twin,
 so an hour of 30 Hz data is a few dozen environments stepping together (and `workers` processes split
 them). Each segment then follows only the logged goals: what it predicts for every later row is the
 model's own. Predictions use the log's channel names and units (LeRobot positions through the arm's
@@ -28,7 +28,7 @@ from lerobot_tear.drivers.codec import So101Codec, make_follower
 from lerobot_tear.drivers.twin import TWIN_ROBOT_ID, lerobot_configuration
 from lerobot_tear.paths import CALIBRATION
 from lerobot_tear.servo.calibrated import servo_model_from_dict, servo_model_to_dict
-from lerobot_tear.servo.control_table import CURRENT_LSB_A, LOAD_LSB, STEPS_PER_REV, VOLTAGE_LSB_V
+from lerobot_tear.servo.control_table import CURRENT_LSB_A, LOAD_LSB, STEPS_PER_REV, VOLTAGE_LSB_V, duty_from_load
 from lerobot_tear.servo.effect import effect_modules_of, load_effect_modules
 from lerobot_tear.servo.model import ENCODER_ZERO, STEPS_PER_RAD, ServoModel
 from lerobot_tear.servo.replay import Prediction
@@ -49,6 +49,7 @@ class _Segments:
     start_q: np.ndarray  # [E, S] rad
     start_qd: np.ndarray  # [E, S] rad/s
     start_temperature: np.ndarray  # [E, S] °C
+    start_duty: np.ndarray  # [E, S] the model's duty, positive toward higher positions (NaN where no load is logged)
     period_s: np.ndarray  # [E] the log's control period (its mean row spacing within episodes)
     index: np.ndarray  # [E] the segment's number in the log (its sensor-noise seed is the config's seed + index)
 
@@ -165,7 +166,7 @@ def _segments(log: Any, codec: So101Codec, segment_s: float) -> _Segments:
     start_q = joint_angles(log.channel("pos")[starts], codec)
     return _Segments(
         starts, lengths, padded, start_q, np.radians(log.channel("vel")[starts]), log.channel("temperature")[starts],
-        np.full(len(starts), period), np.arange(len(starts)),
+        duty_from_load(log.channel("load")[starts]), np.full(len(starts), period), np.arange(len(starts)),
     )
 
 
@@ -213,6 +214,7 @@ def _run(
                                 "Phase": registers.get("Phase") & ~0x10, **lerobot_configuration(joint)})  # fmt: skip
         twin.set_joint_state(env, segments.start_q[env], segments.start_qd[env])
         bank.set_temperatures(env, segments.start_temperature[env])
+        bank.restore_logged(env, {"duty": segments.start_duty[env]})
         for registers in bank.tables_of(env):
             registers.set("Torque_Enable", 1)
     names = ("Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",

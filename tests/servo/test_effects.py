@@ -5,6 +5,7 @@ import pytest
 
 from lerobot_tear.servo.effects import EffectSet, EffectSpecError
 from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
+from lerobot_tear.servo.model import ServoBank, ServoModel
 
 STABLE_NAMES = (
     "supply_sag", "copper_tempco", "kt_derating", "thermal_rc", "thermal_coupling", "ambient_drift",
@@ -75,3 +76,14 @@ def test_the_backdriven_edge_holds_a_load_with_less_motor_torque_than_the_load()
     assert held == pytest.approx([(0.9 - 0.03) / 1.4, (0.9 - 0.03) / 1.4, 0.0])  # 0.621 N·m; friction alone holds 0.02
     effects.apply({"gear_efficiency": {"enabled": False}, "coulomb_friction": {"enabled": False}})
     assert backdriven_motor_torque(effects, np.array([1.0])) == pytest.approx([1.0])
+
+
+def test_a_replay_restarts_the_backlash_on_the_side_its_logged_duty_drives():
+    """A restarted replay puts the teeth in contact where the logged duty pushes (−half the play for a negative duty,
+    +half for a positive one); a duty within ten counts of zero tells nothing, so the reset's +half stays."""
+    bank = ServoBank(ServoModel("sts3215_c001", "+backlash,backlash:gap_deg=2.0"), n_envs=2)
+    bank.restore_logged(1, {"duty": np.array([-0.3, 0.2, 0.004, -0.004, np.nan, -0.05])})
+    half = np.radians(1.0)
+    offset = bank.state(bank.model.effects["backlash"]).offset_rad
+    assert offset[1] == pytest.approx([-half, half, half, half, half, -half])
+    assert offset[0] == pytest.approx(np.full(6, half))  # the other arm keeps its reset state

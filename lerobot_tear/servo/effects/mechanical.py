@@ -163,6 +163,11 @@ def backlash_offset(offset_rad: float, half_gap_rad: float, dt: float, rotor_spe
     return np.minimum(half_gap_rad, np.maximum(-half_gap_rad, offset_rad + dt * (rotor_speed - joint_speed)))
 
 
+CONTACT_DUTY = 0.01
+"""|duty| from which its sign tells a restarted replay which side of the backlash the teeth touch (ten counts of
+Present_Load; below it the reset's side is kept)."""
+
+
 @Effect.register_subclass("backlash")
 class Backlash(Effect):
     """Gear backlash: when the motor torque reverses, the motor crosses a gap before it drives the output.
@@ -185,6 +190,18 @@ class Backlash(Effect):
         state = bank.state(self)
         state.offset_rad[env] = np.broadcast_to(np.radians(self.gap_deg) / 2.0, bank.shape)[env]
         state.rotor_speed[env] = 0.0
+
+    def restore_env(self, bank: ServoBank, env: int, logged: dict[str, np.ndarray]) -> None:
+        """The teeth touch on the side the motor drives, the sign of the logged duty (where it is clear of the
+        reading's noise): restarted on the other side, a gravity-loaded joint falls through the whole play first,
+        and its friction then holds it there (a 1.5° play on shoulder_lift, the model that recorded a log replaying it:
+        0.65° RMS position residual restarted on the reset's side, 0.07° on the logged duty's)."""
+        duty = logged.get("duty")
+        if duty is None:
+            return
+        duty = np.nan_to_num(np.asarray(duty, dtype=float))
+        side = np.where(np.abs(duty) >= CONTACT_DUTY, np.sign(duty), 1.0)
+        bank.state(self).offset_rad[env] = side * np.broadcast_to(self.half_gap_rad, bank.shape)[env]
 
     @property
     def half_gap_rad(self) -> float | np.ndarray:
