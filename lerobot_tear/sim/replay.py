@@ -1,9 +1,9 @@
 """Free-running replay: a telemetry log's goal positions played through the twin and its servo model.
 
 The log is cut into segments (`segment_s`, never across an episode boundary), each started from the logged
-state of its first row (joint angles, speeds, temperatures, the side of any backlash its duty drives) and run as one environment of a batched twin,
-so an hour of 30 Hz data is a few dozen environments stepping together (and `workers` processes split
-them). Each segment then follows only the logged goals: what it predicts for every later row is the
+state of its first row (joint angles, speeds, temperatures, the side of any backlash its duty drives) and
+run as one environment of a batched twin, so an hour of 30 Hz data is a few dozen environments stepping
+together (and `workers` processes split them). Each segment then follows only the logged goals: what it predicts for every later row is the
 model's own. Predictions use the log's channel names and units (LeRobot positions through the arm's
 calibration, deg/s, duty, A, V, °C, Status bits) and are aligned with its rows; `restart` marks the first
 row of each segment, where the state was copied from the log rather than predicted.
