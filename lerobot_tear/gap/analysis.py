@@ -59,6 +59,8 @@ T = TypeVar("T")
 TF_CHANNELS = ("current", "voltage", "temperature")
 FREE_RUNNING_GRID = 4
 """Points across a parameter's bounds a free-running screen evaluates (one batch)."""
+REFIT_FACTORS = (0.25, 0.5, 2.0, 4.0)
+"""A free-running screen of an effect the model has on also tries its value times these (`fit`'s `factors`)."""
 STATIC_ENGINE = "static_hold"
 """The engine of effects whose torque shows in a hold's load and current (`lerobot_tear.gap.statics`)."""
 LIKELIHOOD_CHANNELS = CHANNELS
@@ -720,8 +722,9 @@ class Analysis:
             return Screen(candidate, None, 0.0, 0.0, "no channel to score", self._excitation.get(candidate, 0.0))
         if len(vector):
             cheap = engine in ("teacher_forced", STATIC_ENGINE)
+            factors = REFIT_FACTORS if candidate.action == "refit" and not cheap else ()
             result = fit(evaluate, vector, self._start_values(candidate, model), grid=7 if cheap else FREE_RUNNING_GRID,
-                         iterations=6 if cheap else 0)  # fmt: skip
+                         iterations=6 if cheap else 0, factors=factors)  # fmt: skip
             cost = result.cost
         else:
             r = evaluate(np.zeros((1, 0)))[0]

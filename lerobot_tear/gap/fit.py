@@ -67,23 +67,28 @@ class _Counter:
 
 
 def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, grid: int = 7, iterations: int = 6,
-        first_step: float | None = None) -> Fit:  # fmt: skip
+        first_step: float | None = None, factors: tuple[float, ...] = ()) -> Fit:  # fmt: skip
     """Fit `vector`'s entries from `start` (their own units); see the module docstring. `grid` points per
-    parameter across its bounds (0: none), then `iterations` refinements; for one parameter, the first
-    refinement's step is `first_step` of its range (default: the grid's spacing, 5 % without a grid)."""
+    parameter across its bounds (0: none), and along each parameter `start` × each of `factors` (a nominal value
+    refitted is off by a factor, not by a share of its bounds: a viscous friction three times BAM's 0.018 N·m·s/rad
+    lies between the first two points, 0 and 0.33, of a four-point grid across 0 … 1), then `iterations`
+    refinements; for one parameter, the first refinement's step is `first_step` of its range (default: the grid's
+    spacing, 5 % without a grid)."""
     low, high = vector.optimizer_bounds()
     span = high - low
     low, high = low + BOUND_MARGIN * span, high - BOUND_MARGIN * span
-    z = np.clip(vector.to_optimizer(np.asarray(start, dtype=float)), low, high)
+    start = np.asarray(start, dtype=float)
+    z = np.clip(vector.to_optimizer(start), low, high)
     run = _Counter(evaluate)
+    scaled = [np.clip(vector.to_optimizer(start * f), low, high) for f in factors]
     if len(z) == 1:
-        return _fit_one(run, vector, z, low, high, grid, iterations, first_step)
-    return _fit_several(run, vector, z, low, high, grid, iterations)
+        return _fit_one(run, vector, z, low, high, grid, iterations, first_step, [float(p[0]) for p in scaled])
+    return _fit_several(run, vector, z, low, high, grid, iterations, scaled)
 
 
 def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, grid: int, iterations: int,
-             first_step: float | None = None) -> Fit:  # fmt: skip
-    points = [float(z0[0])]
+             first_step: float | None = None, scaled: list[float] = ()) -> Fit:  # fmt: skip
+    points = [float(z0[0]), *scaled]
     if grid:
         points += np.linspace(low[0], high[0], grid).tolist()
     seen: dict[float, tuple[float, np.ndarray]] = {}
@@ -143,16 +148,17 @@ def _crossing(ordered: list[float], costs: np.ndarray, k: int, threshold: float,
     return bound
 
 
-def _fit_several(run: _Counter, vector: ParameterVector, z: np.ndarray, low, high, grid: int, iterations: int) -> Fit:
+def _fit_several(run: _Counter, vector: ParameterVector, z: np.ndarray, low, high, grid: int, iterations: int,
+                 scaled: list[np.ndarray] = ()) -> Fit:  # fmt: skip
     p = len(z)
     span = high - low
     points = [z]
-    if grid:
-        for i in range(p):
-            for value in np.linspace(low[i], high[i], grid):
-                point = z.copy()
-                point[i] = value
-                points.append(point)
+    for i in range(p):
+        values = [s[i] for s in scaled] + (np.linspace(low[i], high[i], grid).tolist() if grid else [])
+        for value in dict.fromkeys(float(v) for v in values if v != z[i]):
+            point = z.copy()
+            point[i] = value
+            points.append(point)
     residuals, costs = run(np.array(points))
     start_cost = float(costs[0])
     best = int(np.argmin(costs))

@@ -36,3 +36,20 @@ def test_small_first_steps_stay_near_the_grid_point(backlash_gap):
     """Why the refit's first step spans the grid: 5 % steps from 1.0° never leave its neighbourhood."""
     fitted = fit(stepped_residuals, backlash_gap, np.array([1.0]), grid=0, iterations=2, first_step=0.05)
     assert fitted.values[0] < 1.2
+
+
+VISCOUS_TRUTH = 0.06
+"""N·m·s/rad: about three times the STS3215's nominal 0.018 (Rhoban/bam m1.json's 7.4 V value is 0.059)."""
+
+
+def test_a_screen_of_a_nominal_value_tries_factors_of_it_not_only_a_grid_across_the_bounds():
+    """A four-point grid across 0 … 1 N·m·s/rad has nothing between 0 and 0.33; the factors put 0.072 there."""
+    vector = ParameterVector.from_names(build_servo_model("sts3215_c001", "", None), ["viscous_friction.b_nm_s_per_rad"])
+
+    def smooth(z: np.ndarray) -> np.ndarray:
+        return np.repeat((z[:, :1] - VISCOUS_TRUTH) / 0.01, 20, axis=1)
+
+    nominal = np.array([0.018])
+    assert fit(smooth, vector, nominal, grid=4, iterations=0).values[0] == pytest.approx(0.018)
+    scaled = fit(smooth, vector, nominal, grid=4, iterations=0, factors=(0.25, 0.5, 2.0, 4.0))
+    assert scaled.values[0] == pytest.approx(4 * 0.018)
