@@ -103,36 +103,58 @@ def test_nothing_hidden_names_nothing(session, analysed):
 # --- each effect hidden in turn ---------------------------------------------------------------------------------
 
 HIDDEN = [
-    pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
-    pytest.param("+controller_gain,controller_gain:p_scale=0.5", "controller_gain", "controller_gain.p_scale", 0.5, "pos",
-                 id="controller_gain"),  # fmt: skip
-    pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "sensor_bias", "sensor_bias.current_a", 0.03, "current",
-                 id="current_offset"),  # fmt: skip
+    pytest.param("+latency,latency:delay_s=0.06", "", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
+    pytest.param("+controller_gain,controller_gain:p_scale=0.5", "", "controller_gain", "controller_gain.p_scale", 0.5,
+                 "pos", id="controller_gain"),  # fmt: skip
+    pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "", "sensor_bias", "sensor_bias.current_a", 0.03,
+                 "current", id="current_offset"),  # fmt: skip
+    # a 1.5° play (SO-ARM100#134 measured 0.87–1°; the effect's bounds 0 … 3°): the replay restarts its teeth on the
+    # side the logged duty drives (`Backlash.restore_env`), else the true play replays worse than 1.0°
+    pytest.param("+backlash,backlash:gap_deg=1.5", "", "backlash", "backlash.gap_deg", 1.5, "pos", id="backlash"),
+    # the gear train's viscous friction at Rhoban/bam m1.json's 7.4 V value, 0.059 N·m·s/rad, against the STS3215's
+    # nominal 0.018: a refit from the nominal (the screen tries it ×0.25 … ×4, `REFIT_FACTORS`)
+    pytest.param("viscous_friction:b_nm_s_per_rad=0.059", "", "viscous_friction", "viscous_friction.b_nm_s_per_rad",
+                 0.059, "load", id="viscous_friction"),  # fmt: skip
+    # the nominal twin has back-EMF (ke·ω against the drive voltage): analysed without it, the replay runs too fast
+    pytest.param("", "-back_emf", "back_emf", None, None, "vel", id="back_emf"),
 ]
-"""(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
+"""(recorded with, analysed from, effect, parameter, truth, a channel whose test gap must shrink). An effect the
+nominal twin has on without a parameter is hidden by recording the nominal twin and analysing without it.
+supply_sag: test_hidden_effect.py."""
+HIDDEN_EFFECTS = {case.values[2] for case in HIDDEN}
 
 NOT_TESTED_HERE = {
-    "payload": "its torque shows in holds, which this session hardly has: named from a hold in test_statics.py",
     "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
-    "viscous_friction": "not yet run to completion on this session",
-    "backlash": "run once with +backlash,backlash:gap_deg=1.5: named alone (validation error −16 %, test "
-                "position NRMSE 0.0077 → 0.0052) but fitted 1.00° against 1.5°, when the free-running refit searched "
-                "only ±0.15° around the screen's grid point (0, 1, 2, 3°) on a stepped cost; the refit's first steps "
-                "now reach the neighbouring grid points (test_fit.py), not yet re-run on this session",
+    "dead_zone": "at its registers' defaults (CW/CCW_Dead_Zone 1 step, Minimum_Startup_Force 1.6 % duty) it acts "
+                 "inside the gears' Coulomb friction (0.052 N·m, 2.3 % duty at 5 V): analysed without it, no channel's "
+                 "test NRMSE changes in three digits (screen −0.9 %). A session that writes wider dead-zone registers "
+                 "would test it; no sim-record scenario writes them",
+    "overload_protection": "the session's one overload (wrist_flex at full duty, 53.5–57.4 s) lies in one time block, "
+                           "which the split deals to training: analysed without the protection, its screen cut the "
+                           "training error 50 %, but no validation block holds an overload to confirm it (gain 0.0 %). "
+                           "A session with overloads in several blocks (a weight the servo cannot lift, held again and "
+                           "again) would test it",
+    "current_limit": "at this session's 5 V the winding's stall current, 0.97 · 5 V / 2.68 Ω = 1.8 A, stays under "
+                     "Protection_Current (3.25 A): the limit never acts (highest reading 1.6 A). On sts3215_c018 at 12 V a "
+                     "stall reaches it (2.6 A against 2.0 A): a 12 V stall session would test it",
 }
-"""Effects of the library this session cannot excite, or that were not yet run on it, with the reason. The thermal
-effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
+"""Effects of the library this session does not test, with the physical reason and the session that would. The
+thermal effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold; the payload
+is named from a hold's static balance in `test_statics.py` (`test_coverage.py` checks every effect has a place)."""
 
 
-@pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel"), HIDDEN)
+@pytest.mark.parametrize(("spec", "start", "effect", "parameter", "truth", "channel"), HIDDEN)
 def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_test_gap(
-    session, analysed, spec, effect, parameter, truth, channel
+    session, analysed, spec, start, effect, parameter, truth, channel
 ):
-    result = analysed(session(spec))
+    result = analysed(session(spec), start)
     assert named(result) == [effect]
-    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, gain 0.52, offset 0.0304 A
+    if parameter is not None:
+        # latency 0.057 s, gain 0.52, offset 0.0304 A, viscous 0.0627 N·m·s/rad, backlash 1.484°
+        assert value(result, parameter) == pytest.approx(truth, rel=0.1)
+    # viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
     assert shrank(result, channel)
-    assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
+    assert all(alias["separable"] for alias in result["effects"][0]["aliases"])  # viscous: 0.547 against Coulomb's 0
 
 
 @pytest.mark.parametrize("effect", sorted(NOT_TESTED_HERE))

@@ -25,6 +25,8 @@ from lerobot_tear.telemetry.log import read_telemetry_log
 
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
 
+HIDDEN_EFFECT = "supply_sag"
+"""The effect this module hides (`test_coverage.py`)."""
 TRUE_R_OHM = 0.15
 """supply_sag's nominal source resistance (`lerobot-tear effects`), which the recording used."""
 ON_WITH_NOTHING_TO_FIT = ("current_limit", "overload_protection", "back_emf", "dead_zone", "friction_heat")

@@ -70,6 +70,10 @@ def test_without_the_weight_the_balance_falls_short_by_the_weights_torque(balanc
     assert measured - predicted > 0.08  # 0.139 against the bare arm's 0.037
 
 
+HIDDEN_EFFECT = "payload"
+"""The effect this module's hold hides and the last test names (`test_coverage.py`)."""
+
+
 def test_a_hidden_payload_is_named_from_the_holds_load_with_its_torque(hold, tmp_path):
     out = tmp_path / "gap"
     argv = ["gap", str(hold), "--variant=sts3215_c018", "--supply_v=12", "--ambient_c=25", "--max_terms=1",
