@@ -111,6 +111,10 @@ HIDDEN = [
     # a 1.5° play (SO-ARM100#134 measured 0.87–1°; the effect's bounds 0 … 3°): the replay restarts its teeth on the
     # side the logged duty drives (`Backlash.restore_env`), else the true play replays worse than 1.0°
     pytest.param("+backlash,backlash:gap_deg=1.5", "", "backlash", "backlash.gap_deg", 1.5, "pos", id="backlash"),
+    # a Coulomb friction of 0.15 N·m, between Rhoban/bam's STS3215 values at 7.4 V (0.052, the nominal here) and at
+    # 12 V (0.196): its near-alias viscous_friction screens too (training gain 0.21) and is told apart on validation
+    pytest.param("coulomb_friction:base_nm=0.15", "", "coulomb_friction", "coulomb_friction.base_nm", 0.15, "load",
+                 id="coulomb_friction"),  # fmt: skip
     # the gear train's viscous friction at Rhoban/bam m1.json's 7.4 V value, 0.059 N·m·s/rad, against the STS3215's
     # nominal 0.018: a refit from the nominal (the screen tries it ×0.25 … ×4, `REFIT_FACTORS`)
     pytest.param("viscous_friction:b_nm_s_per_rad=0.059", "", "viscous_friction", "viscous_friction.b_nm_s_per_rad",
@@ -124,7 +128,6 @@ supply_sag: test_hidden_effect.py."""
 HIDDEN_EFFECTS = {case.values[2] for case in HIDDEN}
 
 NOT_TESTED_HERE = {
-    "coulomb_friction": "not yet run to completion on this session (its alias viscous_friction neither)",
     "dead_zone": "at its registers' defaults (CW/CCW_Dead_Zone 1 step, Minimum_Startup_Force 1.6 % duty) it acts "
                  "inside the gears' Coulomb friction (0.052 N·m, 2.3 % duty at 5 V): analysed without it, no channel's "
                  "test NRMSE changes in three digits (screen −0.9 %). A session that writes wider dead-zone registers "
@@ -150,11 +153,12 @@ def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_te
     result = analysed(session(spec), start)
     assert named(result) == [effect]
     if parameter is not None:
-        # latency 0.057 s, gain 0.52, offset 0.0304 A, viscous 0.0627 N·m·s/rad, backlash 1.484°
+        # latency 0.057 s, gain 0.52, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°
         assert value(result, parameter) == pytest.approx(truth, rel=0.1)
-    # viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
+    # Coulomb: load 0.179 → 0.058; viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
     assert shrank(result, channel)
-    assert all(alias["separable"] for alias in result["effects"][0]["aliases"])  # viscous: 0.547 against Coulomb's 0
+    # by the validation log-likelihood [nats/sample]: Coulomb 0.541 against viscous' 0.198, viscous 0.547 against 0
+    assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
 
 
 @pytest.mark.parametrize("effect", sorted(NOT_TESTED_HERE))
