@@ -253,7 +253,7 @@ def compiled_step(
             if flags[F_BACKLASH]:  # transmit
                 half = p[P_HALF_GAP, e, s]
                 free_speed = backlash_free_speed(rotor_speed[e, s], dt, torque, p[P_ARMATURE, e, s])
-                if side * torque > 0.0:  # teeth in contact and pushing: the gears transmit
+                if side * torque > 0.0 or half <= 0.0:  # teeth in contact and pushing (no play: always): transmit
                     rotor_speed[e, s] = qd[e, s]
                 else:
                     gear_offset[e, s] = backlash_offset(gear_offset[e, s], half, dt, free_speed, qd[e, s])

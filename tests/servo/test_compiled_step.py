@@ -153,6 +153,13 @@ def test_backlash_steps_to_the_same_bits_both_ways_and_opens_its_gap():
     assert np.count_nonzero((torque == 0.0) & (plain != 0.0)) > 0, "inside the gap no torque reaches the joint"
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_backlash_without_play_drives_the_joint_as_no_backlash_does(compiled):
+    """At 0° the teeth always touch: every torque reaches the joint, either way (it once passed only positive ones)."""
+    no_play = stalled_and_swept_bank(compiled, EVERY_COMPILED_EFFECT + ",backlash:gap_deg=0")
+    np.testing.assert_array_equal(no_play["drive"], stalled_and_swept_bank(compiled)["drive"])
+
+
 def test_cached_machine_code_is_dropped_when_any_source_of_the_package_changes(tmp_path):
     """numba checks only the file of the function it loads, not those of the kernels it inlined
     (numba/numba#1833): an edit to any source of the package must drop every cached `.nbi`/`.nbc`."""

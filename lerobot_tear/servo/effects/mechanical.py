@@ -214,7 +214,8 @@ class Backlash(Effect):
 
     def transmit(self, torque: np.ndarray, bank: ServoBank) -> np.ndarray:
         state, half = bank.state(self), self.half_gap_rad
-        pushing = backlash_side(state.offset_rad, half) * torque > 0.0  # teeth in contact and pushing: the gears transmit
+        # teeth in contact and pushing (with no play, always): the gears transmit
+        pushing = (backlash_side(state.offset_rad, half) * torque > 0.0) | (np.asarray(half) <= 0.0)
         free_speed = backlash_free_speed(state.rotor_speed, bank.dt, torque, bank.motor.armature_kg_m2)
         offset = backlash_offset(state.offset_rad, half, bank.dt, free_speed, bank.qd)
         state.rotor_speed = np.where(pushing, bank.qd, free_speed)
