@@ -153,7 +153,7 @@ def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_te
     result = analysed(session(spec), start)
     assert named(result) == [effect]
     if parameter is not None:
-        # latency 0.057 s, gain 0.52, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°
+        # latency 0.0565 s, gain 0.501, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°
         assert value(result, parameter) == pytest.approx(truth, rel=0.1)
     # Coulomb: load 0.179 → 0.058; viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
     assert shrank(result, channel)
