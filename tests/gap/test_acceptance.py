@@ -125,7 +125,6 @@ HIDDEN = [
 """(recorded with, analysed from, effect, parameter, truth, a channel whose test gap must shrink). An effect the
 nominal twin has on without a parameter is hidden by recording the nominal twin and analysing without it.
 supply_sag: test_hidden_effect.py."""
-HIDDEN_EFFECTS = {case.values[2] for case in HIDDEN}
 
 NOT_TESTED_HERE = {
     "dead_zone": "at its registers' defaults (CW/CCW_Dead_Zone 1 step, Minimum_Startup_Force 1.6 % duty) it acts "

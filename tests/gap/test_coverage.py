@@ -9,15 +9,30 @@ runs no analysis.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from lerobot_tear.gap.candidates import PROFILES
 
 from gap import test_acceptance, test_hidden_effect, test_hold, test_statics
 
+
+def hidden_effects(test: Callable) -> set[str]:
+    """The effects a parametrized acceptance test hides: its cases' `effect` argument, wherever it stands."""
+    (mark,) = (m for m in test.pytestmark if m.name == "parametrize")
+    names, cases = mark.args[0], mark.args[1]
+    index = list(names.split(",") if isinstance(names, str) else names).index("effect")
+    return {case.values[index] for case in cases}
+
+
 TESTED = {
-    "test_acceptance.py HIDDEN": test_acceptance.HIDDEN_EFFECTS,
-    "test_hold.py THERMAL": {case.values[1] for case in test_hold.THERMAL},  # (starting model, effect, ...)
+    "test_acceptance.py HIDDEN": hidden_effects(
+        test_acceptance.test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_test_gap
+    ),
+    "test_hold.py THERMAL": hidden_effects(
+        test_hold.test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_the_truth
+    ),
     "test_hidden_effect.py": {test_hidden_effect.HIDDEN_EFFECT},
     "test_statics.py": {test_statics.HIDDEN_EFFECT},
 }
