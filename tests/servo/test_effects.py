@@ -5,7 +5,7 @@ import pytest
 
 from lerobot_tear.servo.effects import EffectSet, EffectSpecError
 from lerobot_tear.servo.effects.mechanical import backdriven_motor_torque
-from lerobot_tear.servo.model import ServoModel
+from lerobot_tear.servo.model import ServoBank, ServoModel
 
 STABLE_NAMES = (
     "supply_sag", "copper_tempco", "kt_derating", "thermal_rc", "thermal_coupling", "ambient_drift",
@@ -87,3 +87,14 @@ def test_a_holds_duty_has_the_loads_sign_and_rises_as_the_winding_warms():
     assert model.backdriven_hold_duty(np.array([1.0, -1.0]), 25.0, 12.0) == pytest.approx([by_hand, -by_hand])
     warm = model.backdriven_hold_duty(np.array([1.0]), 65.0, 12.0)[0]
     assert warm / by_hand == pytest.approx((1 + 0.00393 * 40) / (1 - 0.0012 * 40))  # 22 % more duty
+
+
+def test_a_replay_restarts_the_backlash_on_the_side_its_logged_duty_drives():
+    """A restarted replay puts the teeth in contact where the logged duty pushes (−half the play for a negative duty,
+    +half for a positive one); a duty within ten counts of zero tells nothing, so the reset's +half stays."""
+    bank = ServoBank(ServoModel("sts3215_c001", "+backlash,backlash:gap_deg=2.0"), n_envs=2)
+    bank.restore_logged(1, {"duty": np.array([-0.3, 0.2, 0.004, -0.004, np.nan, -0.05])})
+    half = np.radians(1.0)
+    offset = bank.state(bank.model.effects["backlash"]).offset_rad
+    assert offset[1] == pytest.approx([-half, half, half, half, half, -half])
+    assert offset[0] == pytest.approx(np.full(6, half))  # the other arm keeps its reset state
