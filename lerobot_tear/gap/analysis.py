@@ -633,7 +633,8 @@ class Analysis:
 
     def _evaluator(self, candidate: Candidate, model: ServoModel, engine: str, blocks: list[Block] | None,
                    sigma: np.ndarray):  # fmt: skip
-        """`evaluate(Z)` for `fit`, and the current model's residual vector on the same samples."""
+        """`evaluate(Z)` for `fit`, the current model's residual vector on the same samples, the channels scored and
+        the log row of each residual (what `fit` sums per row before its HAC estimate)."""
         channels = self._fit_channels(candidate, engine)
         vector = candidate.vector(model)
         data = self.data
@@ -660,6 +661,11 @@ class Analysis:
                     parts.append(r[:, ok])
                 return np.concatenate(parts, axis=1) if parts else np.zeros((next(iter(prediction.values())).shape[0], 0))
 
+            def rows_of() -> np.ndarray:
+                """The log row of each entry of `residual_of`'s vectors, in the same order."""
+                return np.concatenate([np.broadcast_to(rows, (len(data.joints), len(rows)))[data.scored[c][rows].T]
+                                       for c in channels] or [np.zeros(0, dtype=int)])  # fmt: skip
+
             predict = self.hold_balance.predict if static else self.replayer.teacher_forced
 
             def evaluate(z: np.ndarray) -> np.ndarray:
@@ -668,10 +674,11 @@ class Analysis:
                 return residual_of(prediction)
 
             current = self._static_prediction(self.model) if static else self._teacher_forced(self.model)
-            return evaluate, residual_of(current)[0], channels
+            return evaluate, residual_of(current)[0], channels, rows_of()
 
-        def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> np.ndarray:
-            parts = []
+        def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+            """The residual vectors [K, n] and the log row of each entry [n]."""
+            parts, row_parts = [], []
             keep = run.scored
             rows = run.rows[keep]
             for channel in channels:
@@ -686,7 +693,10 @@ class Analysis:
                     predicted = run.channels[channel][:, keep]
                 r = ((predicted - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
                 parts.append(r[:, ok])
-            return np.concatenate(parts, axis=1) if parts else np.zeros((run.channels["pos"].shape[0], 0))
+                row_parts.append(np.broadcast_to(rows, ok.shape)[ok])
+            if not parts:
+                return np.zeros((run.channels["pos"].shape[0], 0)), np.zeros(0, dtype=int)
+            return np.concatenate(parts, axis=1), np.concatenate(row_parts)
 
         thermal = "temperature" in channels
 
@@ -694,11 +704,11 @@ class Analysis:
             values = vector.from_optimizer(z) if len(vector) else None
             run = self.replayer.free_run(model, blocks, vector, values) if len(vector) else self.replayer.free_run(model, blocks)
             tf = (self.replayer.teacher_forced(model, vector, values) if len(vector) else self.replayer.teacher_forced(model)) if thermal else None
-            r = residual_of_run(run, tf)
+            r = residual_of_run(run, tf)[0]
             return np.where(np.isfinite(r).all(axis=1, keepdims=True), r, np.nan)
 
-        base = residual_of_run(self._free_run(self.model, blocks), self._teacher_forced(self.model) if thermal else None)[0]
-        return evaluate, base, channels
+        base, rows = residual_of_run(self._free_run(self.model, blocks), self._teacher_forced(self.model) if thermal else None)
+        return evaluate, base[0], channels, rows
 
     def _start_values(self, candidate: Candidate, model: ServoModel) -> np.ndarray:
         vector = candidate.vector(model)
@@ -713,15 +723,15 @@ class Analysis:
         blocks = None
         if engine == "free_running":
             blocks = self._windows(candidate, self.settings.screen_windows)
-        evaluate, base, channels = self._evaluator(candidate, model, engine, blocks, sigma)
+        evaluate, base, channels, rows = self._evaluator(candidate, model, engine, blocks, sigma)
         base_cost = 0.5 * float(np.sum(base**2))
         vector = candidate.vector(model)
         if not channels or base_cost <= 0:
             return Screen(candidate, None, 0.0, 0.0, "no channel to score", self._excitation.get(candidate, 0.0))
         if len(vector):
             cheap = engine in ("teacher_forced", STATIC_ENGINE)
-            result = fit(evaluate, vector, self._start_values(candidate, model), grid=7 if cheap else FREE_RUNNING_GRID,
-                         iterations=6 if cheap else 0)  # fmt: skip
+            result = fit(evaluate, vector, self._start_values(candidate, model), rows=rows,
+                         grid=7 if cheap else FREE_RUNNING_GRID, iterations=6 if cheap else 0)  # fmt: skip
             cost = result.cost
         else:
             r = evaluate(np.zeros((1, 0)))[0]
@@ -784,12 +794,12 @@ class Analysis:
             # two windows, so it is refined by output error on more (free-running windows of a teacher-forced
             # effect are dominated by the motion's own mismatch and bias it, e.g. supply sag at a stall)
             blocks = self._windows(candidate, self.settings.fit_windows)
-            evaluate, _, _ = self._evaluator(candidate, model, "free_running", blocks, sigma)
+            evaluate, _, _, rows = self._evaluator(candidate, model, "free_running", blocks, sigma)
             # its first steps reach the screen's neighbouring grid points: the free-running cost has steps (a
             # backlash, a gain held by friction), and a refit that only looked near the grid point stayed there
             # (backlash 1.00° against 1.5°; on the load sweep a controller gain of 0.63, the grid point, against
             # the ~0.5 its droop per duty says)
-            fitted = fit(evaluate, vector, values, grid=0, iterations=4, first_step=1.0 / (FREE_RUNNING_GRID - 1))
+            fitted = fit(evaluate, vector, values, rows=rows, grid=0, iterations=4, first_step=1.0 / (FREE_RUNNING_GRID - 1))
             values = fitted.values
         if len(vector):
             vector.set_fitted(values, fitted.intervals, data=[s.name for s in self.data.sources],

@@ -36,3 +36,77 @@ def test_small_first_steps_stay_near_the_grid_point(backlash_gap):
     """Why the refit's first step spans the grid: 5 % steps from 1.0° never leave its neighbourhood."""
     fitted = fit(stepped_residuals, backlash_gap, np.array([1.0]), grid=0, iterations=2, first_step=0.05)
     assert fitted.values[0] < 1.2
+
+
+# --- 95 % intervals on residuals correlated in time and across joints ------------------------------------------------
+# A linear problem with a known slope whose noise, like telemetry's, is autocorrelated (AR(1), ρ = 0.9 at the row
+# rate) and shared by the joints (six servos read one bus voltage): y[j, t] = θ·x[j, t] + e[j, t]. The truth is
+# the slope the data were generated with, not a value the fit computed.
+
+TRUE_SLOPE = 0.15
+ROWS, JOINTS, RHO = 600, 6, 0.9
+REPLICATIONS = 200
+
+
+def _ar1(rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+    """Unit-variance AR(1) series along the last axis."""
+    shocks = rng.standard_normal(shape) * np.sqrt(1 - RHO**2)
+    out = np.empty(shape)
+    out[:, 0] = rng.standard_normal(shape[0])
+    for t in range(1, shape[1]):
+        out[:, t] = RHO * out[:, t - 1] + shocks[:, t]
+    return out
+
+
+def correlated_problem(seed: int, vector: ParameterVector):
+    """(evaluate, rows): residuals joint by joint, each joint's series contiguous, as the analysis builds them."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(ROWS)
+    x = 1.0 + np.sin(2 * np.pi * t[None] / 200 + np.arange(JOINTS)[:, None])
+    noise = 0.1 * _ar1(rng, (1, ROWS)) + 0.05 * _ar1(rng, (JOINTS, ROWS)) + 0.02 * rng.standard_normal((JOINTS, ROWS))
+    y = (TRUE_SLOPE * x + noise).ravel()
+
+    def evaluate(z: np.ndarray) -> np.ndarray:
+        return vector.from_optimizer(z.T).T * x.ravel()[None] - y[None]
+
+    return evaluate, np.tile(t, JOINTS)
+
+
+@pytest.fixture
+def source_resistance() -> ParameterVector:
+    return ParameterVector.from_names(build_servo_model("sts3215_c001", "", None), ["supply_sag.r_ohm"])
+
+
+def coverage(vector: ParameterVector, with_rows: bool) -> tuple[float, float]:
+    """(share of the replications whose interval holds the truth, median half-width relative to the truth)."""
+    hits, widths = 0, []
+    for seed in range(REPLICATIONS):
+        evaluate, rows = correlated_problem(seed, vector)
+        low, high = fit(evaluate, vector, np.array([0.3]), rows=rows if with_rows else None).intervals[0]
+        hits += low <= TRUE_SLOPE <= high
+        widths.append((high - low) / 2 / TRUE_SLOPE)
+    return hits / REPLICATIONS, float(np.median(widths))
+
+
+def test_the_interval_holds_the_truth_about_95_percent_of_the_time_on_correlated_residuals(source_resistance):
+    covered, half_width = coverage(source_resistance, with_rows=True)
+    assert 0.90 <= covered <= 0.99  # 200 draws: 92.5 % (±3 % is two binomial standard errors around 95 %)
+    assert half_width < 0.25  # and stays useful: ±15 % of the value on this noise
+
+
+def test_residuals_of_one_row_are_summed_before_their_correlation_is_estimated(source_resistance):
+    """Without the rows, the joints' shared noise counts six times: the intervals are about half as wide as they
+    should be and hold the truth far less often (this is what made the workflow's intervals miss)."""
+    covered, _ = coverage(source_resistance, with_rows=False)
+    assert covered < 0.75
+
+
+def test_the_interval_does_not_depend_on_how_densely_the_cost_was_sampled(source_resistance):
+    """From the same best point, a coarse grid (its neighbours 0.15 Ω and 0.6 Ω away, the interval ±0.02 Ω) and a
+    dense refinement give the same interval: the crossing is interpolated in √(cost rise), linear in the parameter
+    on this quadratic cost (interpolated in the cost itself, it came out several times too narrow)."""
+    evaluate, rows = correlated_problem(0, source_resistance)
+    dense = fit(evaluate, source_resistance, np.array([0.3]), rows=rows)
+    coarse = fit(evaluate, source_resistance, dense.values, rows=rows, grid=5, iterations=0)
+    assert coarse.values[0] == dense.values[0]
+    assert coarse.intervals[0] == pytest.approx(dense.intervals[0], rel=0.02)
