@@ -900,6 +900,8 @@ class Analysis:
         for k, entry in enumerate(vector.entries):
             out.append({"name": entry.name, "value": _round(validation.values[k]), "unit": entry.spec.unit,
                         "interval_95": [_round(v) for v in validation.intervals[k]] if len(validation.intervals) else None,
+                        # what the fit's residuals are worth in independent samples: the interval rests on it
+                        "effective_samples": round(validation.fit.n_eff, 1) if validation.fit is not None else None,
                         "at_bound": bool(validation.fit.at_bound[k]) if validation.fit is not None else False})  # fmt: skip
         return out
 
