@@ -151,11 +151,21 @@ def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, 
 
 
 def _secant(ordered: list[float], seen: dict[float, tuple[float, np.ndarray]], k: int) -> np.ndarray:
-    """[n, 1] slope of the residuals at the best point `k`, between its evaluated neighbours (one-sided at an
-    end): on a cost with steps a finite secant is the slope that matters, and it costs no evaluation."""
-    left, right = ordered[max(k - 1, 0)], ordered[min(k + 1, len(ordered) - 1)]
+    """[n, 1] slope of the residuals at the best point `k`, between the nearest evaluated points on either side
+    whose residuals differ from its own (one-sided at an end): on a cost with steps (a delay acts from the next
+    physics step) the nearest points can sit on the same step, and a finite secant across the step is the
+    slope that matters. It costs no evaluation."""
+    best = seen[ordered[k]][1]
+
+    def nearest(direction: int) -> int:
+        i = k + direction
+        while 0 <= i < len(ordered) and np.array_equal(seen[ordered[i]][1], best, equal_nan=True):
+            i += direction
+        return i if 0 <= i < len(ordered) else k
+
+    left, right = ordered[nearest(-1)], ordered[nearest(+1)]
     if left == right:
-        return np.zeros((len(seen[ordered[k]][1]), 1))
+        return np.zeros((len(best), 1))
     return np.nan_to_num((seen[right][1] - seen[left][1]) / (right - left))[:, None]
 
 
