@@ -79,6 +79,13 @@ def value(result: dict, parameter: str) -> float:
     return effect["params"][parameter]["value"]
 
 
+def interval(result: dict, parameter: str) -> tuple[float, float]:
+    """The fitted parameter's 95 % interval, as the JSON reports it."""
+    effect = next(e for e in result["effects"] if parameter in e["params"])
+    low, high = effect["params"][parameter]["interval_95"]
+    return low, high
+
+
 def shrank(result: dict, channel: str) -> bool:
     gap = result["gap"]
     return gap["after"][channel]["nrmse"] < 0.8 * gap["before"][channel]["nrmse"]
@@ -103,13 +110,22 @@ def test_nothing_hidden_names_nothing(session, analysed):
 # --- each effect hidden in turn ---------------------------------------------------------------------------------
 
 HIDDEN = [
-    pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
+    pytest.param("+latency,latency:delay_s=0.06", "latency", "latency.delay_s", 0.06, "pos", True, id="latency"),
     pytest.param("+controller_gain,controller_gain:p_scale=0.5", "controller_gain", "controller_gain.p_scale", 0.5, "pos",
-                 id="controller_gain"),  # fmt: skip
+                 True, id="controller_gain"),  # fmt: skip
     pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "sensor_bias", "sensor_bias.current_a", 0.03, "current",
-                 id="current_offset"),  # fmt: skip
+                 False, id="current_offset"),  # fmt: skip
 ]
-"""(recorded with, effect, parameter, truth, a channel whose test gap must shrink). supply_sag: test_hidden_effect."""
+"""(recorded with, effect, parameter, truth, a channel whose test gap must shrink, whether its 95 % interval must
+hold the truth). supply_sag: test_hidden_effect.
+
+The 95 % interval must hold the truth where `scripts/gap_interval_coverage.py` measured it doing so at most
+recording seeds (seeds 3–6: latency and controller_gain 3 of 4 each, this session's seed 3 among the held;
+docs/gap.md has the table): on this one session that is a regression guard, the coverage is the script's. The
+teacher-forced current offset is fitted 1.4–1.7 % high at every seed (0.0304–0.0305 A against 0.03: the
+teacher-forced current prediction's own mean error, from quantised duty and voltage inputs, which the fit
+absorbs) with intervals of ±0.7–1.3 %: a bias, not noise, that no interval of the noise holds (0 of 4); it is
+checked within 10 %."""
 
 NOT_TESTED_HERE = {
     "payload": "its torque shows in holds, which this session hardly has: named from a hold in test_statics.py",
@@ -124,13 +140,16 @@ NOT_TESTED_HERE = {
 effects need servos that heat by many °C: `test_hold.py` tests them on a 20 min loaded hold."""
 
 
-@pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel"), HIDDEN)
+@pytest.mark.parametrize(("spec", "effect", "parameter", "truth", "channel", "interval_holds_truth"), HIDDEN)
 def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_test_gap(
-    session, analysed, spec, effect, parameter, truth, channel
+    session, analysed, spec, effect, parameter, truth, channel, interval_holds_truth
 ):
     result = analysed(session(spec))
     assert named(result) == [effect]
-    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, gain 0.52, offset 0.0304 A
+    assert value(result, parameter) == pytest.approx(truth, rel=0.1)  # latency 0.057 s, gain 0.501, offset 0.0304 A
+    if interval_holds_truth:
+        low, high = interval(result, parameter)
+        assert low <= truth <= high
     assert shrank(result, channel)
     assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
 

@@ -7,9 +7,10 @@ tell it from a constant voltage-reading offset (its near-alias on a session whos
 within one 0.1 V count of sag), and cut the held-out test gap of the voltage it claims without worsening the
 position.
 
-The fitted resistance is checked against the truth within 5 %, not against its own 95 % interval: on this
-data the teacher-forced interval (±1.3 %) is narrower than what the readings' 0.1 V steps leave of the fit's
-bias (0.148 against 0.150 Ω), which the report states."""
+The fitted resistance's 95 % interval must hold the truth, and the value lie within 5 % of it. On this session
+the fit is 0.1478 Ω (0.1454 … 0.1501): the truth sits near the interval's upper end. Across recording seeds
+3–6 (`scripts/gap_interval_coverage.py`) the fits lie 2.1 % below to 0.8 % above 0.15 Ω and every interval
+(±1.2–2.1 %) held it; on this one session the check is a regression guard."""
 
 import json
 from pathlib import Path
@@ -48,8 +49,10 @@ def test_a_hidden_supply_sag_is_named_fitted_and_shrinks_the_test_gap(stripped_s
     result = json.loads((out / "gap.json").read_text())
     assert result["noise_check"]["passed"], result["noise_check"]["message"]
     assert [e["name"] for e in result["effects"]] == ["supply_sag"]
-    r_ohm = result["effects"][0]["params"]["supply_sag.r_ohm"]["value"]
-    assert r_ohm == pytest.approx(TRUE_R_OHM, rel=0.05)  # 0.148 on this run; its interval (0.146 … 0.150) misses 0.15
+    r_ohm = result["effects"][0]["params"]["supply_sag.r_ohm"]
+    assert r_ohm["value"] == pytest.approx(TRUE_R_OHM, rel=0.05)  # 0.1478 on this run
+    low, high = r_ohm["interval_95"]
+    assert low <= TRUE_R_OHM <= high  # 0.1454 … 0.1501
     bias = next(a for a in result["effects"][0]["aliases"] if a["alias"] == "sensor_bias")
     assert bias["separable"]  # a constant voltage offset explains the voltage, not the current and load the sag moves
     voltage = result["gap"]
