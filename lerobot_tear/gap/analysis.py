@@ -634,7 +634,7 @@ class Analysis:
     def _evaluator(self, candidate: Candidate, model: ServoModel, engine: str, blocks: list[Block] | None,
                    sigma: np.ndarray):  # fmt: skip
         """`evaluate(Z)` for `fit`, the current model's residual vector on the same samples, the channels scored and
-        the log row of each residual (what `fit` sums per row before its HAC estimate)."""
+        the log row of each residual (what `fit` sums per row before it estimates their variance)."""
         channels = self._fit_channels(candidate, engine)
         vector = candidate.vector(model)
         data = self.data
@@ -730,7 +730,7 @@ class Analysis:
             return Screen(candidate, None, 0.0, 0.0, "no channel to score", self._excitation.get(candidate, 0.0))
         if len(vector):
             cheap = engine in ("teacher_forced", STATIC_ENGINE)
-            result = fit(evaluate, vector, self._start_values(candidate, model), rows=rows,
+            result = fit(evaluate, vector, self._start_values(candidate, model), log_rows=rows,
                          grid=7 if cheap else FREE_RUNNING_GRID, iterations=6 if cheap else 0)  # fmt: skip
             cost = result.cost
         else:
@@ -799,7 +799,7 @@ class Analysis:
             # backlash, a gain held by friction), and a refit that only looked near the grid point stayed there
             # (backlash 1.00° against 1.5°; on the load sweep a controller gain of 0.63, the grid point, against
             # the ~0.5 its droop per duty says)
-            fitted = fit(evaluate, vector, values, rows=rows, grid=0, iterations=4, first_step=1.0 / (FREE_RUNNING_GRID - 1))
+            fitted = fit(evaluate, vector, values, log_rows=rows, grid=0, iterations=4, first_step=1.0 / (FREE_RUNNING_GRID - 1))
             values = fitted.values
         if len(vector):
             vector.set_fitted(values, fitted.intervals, data=[s.name for s in self.data.sources],

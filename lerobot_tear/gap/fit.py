@@ -1,10 +1,10 @@
 """Fitting a few bounded parameters when every evaluation is a batch.
 
-`fit(evaluate, vector, start, rows=...)` minimises ½‖r(θ)‖², where `evaluate(Z)` returns the weighted residual
+`fit(evaluate, vector, start, log_rows=...)` minimises ½‖r(θ)‖², where `evaluate(Z)` returns the weighted residual
 vectors of K candidate parameter vectors at once ([K, p] optimiser coordinates → [K, n]): a free-running replay
 runs them as K environments of one batched twin, a teacher-forced one as K leading entries. So each stage is one
 call, and values stay inside their bounds (a log-scaled parameter is fitted as its log,
-`ParameterVector.to_optimizer`). `rows` [n] is the log row (the time) of each residual.
+`ParameterVector.to_optimizer`). `log_rows` [n] is the log row (the time) of each residual.
 
 - **One parameter** (most effects): a grid across the bounds, then local grids that shrink around the best
   point and a parabola through its neighbours. The 95 % interval is the profile-likelihood one: the values
@@ -84,9 +84,9 @@ class _Counter:
         return residuals, np.where(np.isfinite(costs), costs, np.inf)
 
 
-def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, rows: np.ndarray | None = None,
+def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, log_rows: np.ndarray | None = None,
         grid: int = 7, iterations: int = 6, first_step: float | None = None) -> Fit:  # fmt: skip
-    """Fit `vector`'s entries from `start` (their own units); see the module docstring. `rows` [n]: the log row
+    """Fit `vector`'s entries from `start` (their own units); see the module docstring. `log_rows` [n]: the log row
     of each residual (default: each its own row, in order); `grid` points per parameter across its bounds
     (0: none), then `iterations` refinements; for one parameter, the first refinement's step is `first_step`
     of its range (default: the grid's spacing, 5 % without a grid)."""
@@ -96,12 +96,12 @@ def fit(evaluate: Evaluate, vector: ParameterVector, start: np.ndarray, *, rows:
     z = np.clip(vector.to_optimizer(np.asarray(start, dtype=float)), low, high)
     run = _Counter(evaluate)
     if len(z) == 1:
-        return _fit_one(run, vector, z, low, high, grid, iterations, first_step, rows)
-    return _fit_several(run, vector, z, low, high, grid, iterations, rows)
+        return _fit_one(run, vector, z, low, high, grid, iterations, first_step, log_rows)
+    return _fit_several(run, vector, z, low, high, grid, iterations, log_rows)
 
 
 def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, grid: int, iterations: int,
-             first_step: float | None, rows: np.ndarray | None) -> Fit:  # fmt: skip
+             first_step: float | None, log_rows: np.ndarray | None) -> Fit:  # fmt: skip
     points = [float(z0[0])]
     if grid:
         points += np.linspace(low[0], high[0], grid).tolist()
@@ -138,7 +138,7 @@ def _fit_one(run: _Counter, vector: ParameterVector, z0: np.ndarray, low, high, 
     best_z, best_cost = ordered[k], float(costs[k])
     r = seen[best_z][1]
     n = int(np.isfinite(r).sum())
-    inference = Sandwich(_secant(ordered, seen, k), r, rows)
+    inference = Sandwich(_secant(ordered, seen, k), r, log_rows)
     # no curvature between the neighbours (a flat cost): the data do not identify it, its interval is the bounds
     curvature = float(inference.curvature[0, 0])
     rise = 0.5 * inference.quantile**2 * float(inference.covariance[0, 0]) * curvature
@@ -189,7 +189,7 @@ def _crossing(ordered: list[float], costs: np.ndarray, k: int, threshold: float,
 
 
 def _fit_several(run: _Counter, vector: ParameterVector, z: np.ndarray, low, high, grid: int, iterations: int,
-                 rows: np.ndarray | None) -> Fit:  # fmt: skip
+                 log_rows: np.ndarray | None) -> Fit:  # fmt: skip
     p = len(z)
     span = high - low
     points = [z]
@@ -233,7 +233,7 @@ def _fit_several(run: _Counter, vector: ParameterVector, z: np.ndarray, low, hig
         finite = np.isfinite(rows).all()
         jacobian = (rows[1:] - rows[0]).T / (base[1:] - z).diagonal() if finite else np.zeros((len(r), p))
     n = int(np.isfinite(r).sum())
-    inference = Sandwich(jacobian, r, rows)
+    inference = Sandwich(jacobian, r, log_rows)
     covariance = inference.covariance
     sd = np.sqrt(np.clip(np.diag(covariance), 0, None))
     t = inference.quantile
@@ -255,14 +255,14 @@ def _difference_points(z: np.ndarray, span: np.ndarray, high: np.ndarray) -> np.
 
 class Sandwich:
     """The sandwich covariance H⁻¹ S H⁻¹ of a least-squares fit at its optimum (module docstring), in optimiser
-    coordinates: `jacobian` [n, p] of the residuals `r` [n], `rows` [n] the log row of each (None: each its
+    coordinates: `jacobian` [n, p] of the residuals `r` [n], `log_rows` [n] the log row of each (None: each its
     own, in order)."""
 
-    def __init__(self, jacobian: np.ndarray, r: np.ndarray, rows: np.ndarray | None) -> None:
+    def __init__(self, jacobian: np.ndarray, r: np.ndarray, log_rows: np.ndarray | None) -> None:
         r = np.asarray(r, dtype=float)
         ok = np.isfinite(r) & np.isfinite(jacobian).all(axis=1)
         jacobian, r = jacobian[ok], r[ok]
-        rows = np.flatnonzero(ok) if rows is None else np.asarray(rows)[ok]
+        rows = np.flatnonzero(ok) if log_rows is None else np.asarray(log_rows)[ok]
         n, p = jacobian.shape
         self.curvature = jacobian.T @ jacobian
         inverse = np.linalg.pinv(self.curvature)

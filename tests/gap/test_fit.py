@@ -82,7 +82,7 @@ def coverage(vector: ParameterVector, with_rows: bool) -> tuple[float, float]:
     hits, widths = 0, []
     for seed in range(REPLICATIONS):
         evaluate, rows = correlated_problem(seed, vector)
-        low, high = fit(evaluate, vector, np.array([0.3]), rows=rows if with_rows else None).intervals[0]
+        low, high = fit(evaluate, vector, np.array([0.3]), log_rows=rows if with_rows else None).intervals[0]
         hits += low <= TRUE_SLOPE <= high
         widths.append((high - low) / 2 / TRUE_SLOPE)
     return hits / REPLICATIONS, float(np.median(widths))
@@ -106,7 +106,31 @@ def test_the_interval_does_not_depend_on_how_densely_the_cost_was_sampled(source
     dense refinement give the same interval: the crossing is interpolated in √(cost rise), linear in the parameter
     on this quadratic cost (interpolated in the cost itself, it came out several times too narrow)."""
     evaluate, rows = correlated_problem(0, source_resistance)
-    dense = fit(evaluate, source_resistance, np.array([0.3]), rows=rows)
-    coarse = fit(evaluate, source_resistance, dense.values, rows=rows, grid=5, iterations=0)
+    dense = fit(evaluate, source_resistance, np.array([0.3]), log_rows=rows)
+    coarse = fit(evaluate, source_resistance, dense.values, log_rows=rows, grid=5, iterations=0)
     assert coarse.values[0] == dense.values[0]
     assert coarse.intervals[0] == pytest.approx(dense.intervals[0], rel=0.02)
+
+
+def test_two_parameters_get_intervals_that_hold_the_truth_on_correlated_residuals():
+    """The Levenberg–Marquardt path: y = a·x₁ + b·x₂ + e with the same correlated noise; each parameter's
+    interval holds its truth about 95 % of the time (100 draws)."""
+    vector = ParameterVector.from_names(build_servo_model("sts3215_c001", "+latency", None),
+                                        ["supply_sag.r_ohm", "latency.delay_s"])  # fmt: skip
+    truth = np.array([0.15, 0.06])
+    t = np.arange(ROWS)
+    x1 = 1.0 + np.sin(2 * np.pi * t[None] / 200 + np.arange(JOINTS)[:, None])
+    x2 = np.cos(2 * np.pi * t[None] / 90 + 2 * np.arange(JOINTS)[:, None])
+    hits = np.zeros(2)
+    for seed in range(100):
+        rng = np.random.default_rng(seed)
+        noise = 0.1 * _ar1(rng, (1, ROWS)) + 0.05 * _ar1(rng, (JOINTS, ROWS))
+        y = (truth[0] * x1 + truth[1] * x2 + noise).ravel()
+
+        def evaluate(z: np.ndarray) -> np.ndarray:
+            values = np.array([vector.from_optimizer(point) for point in z])
+            return values[:, :1] * x1.ravel()[None] + values[:, 1:] * x2.ravel()[None] - y[None]
+
+        fitted = fit(evaluate, vector, np.array([0.3, 0.02]), log_rows=np.tile(t, JOINTS))
+        hits += (fitted.intervals[:, 0] <= truth) & (truth <= fitted.intervals[:, 1])
+    assert (hits / 100 >= 0.88).all(), hits  # 90 % and 96 %, each ±15 % of its value
