@@ -45,7 +45,7 @@ CASES = (
     Case("supply_sag", "", "-supply_sag", "supply_sag", "supply_sag.r_ohm", 0.15),
     Case("latency", "+latency,latency:delay_s=0.06", "", "latency", "latency.delay_s", 0.06),
     Case("controller_gain", "+controller_gain,controller_gain:p_scale=0.5", "", "controller_gain",
-         "controller_gain.p_scale", 0.5),  # fmt: skip
+         "controller_gain.p_scale", 0.5),
     Case("current_offset", "+sensor_bias,sensor_bias:current_a=0.03", "", "sensor_bias", "sensor_bias.current_a", 0.03),
 )
 

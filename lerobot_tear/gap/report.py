@@ -27,6 +27,7 @@ import numpy as np
 from lerobot_tear.gap.analysis import GapResult
 from lerobot_tear.gap.candidates import profile_of
 from lerobot_tear.gap.data import CHANNELS, GapData
+from lerobot_tear.gap.fit import BATCHES
 from lerobot_tear.servo.calibrated import servo_model_to_dict
 
 UNITS = {"pos": "deg", "vel": "deg/s", "load": "duty", "current": "A", "voltage": "V", "temperature": "°C"}
@@ -217,12 +218,15 @@ def markdown(contract: dict, paths: dict[str, Path]) -> str:
         lines += ["| round | effect | parameters (95 %) | channels | validation gain |", "|---|---|---|---|---|"]
         for effect in contract["effects"]:
             params = "; ".join(f"{name} = {_f(p['value'])} {p['unit']} [{_interval(p['interval_95'])}]"
+                               + (f" ({p['effective_samples']:.0f} effective samples)" if p.get("effective_samples") else "")
                                + (" (at bound)" if p.get("at_bound") else "") for name, p in effect["params"].items())  # fmt: skip
             if effect.get("derived"):
                 d = effect["derived"]
                 params += f"; {d['name']} = {_f(d['value'])} {d['unit']} [{_interval(d['interval_95'])}]"
             lines.append(f"| {effect['round']} | {effect['label']} ({effect['action']}, {effect['sharing']}) | {params} | "
                          f"{', '.join(effect['channels'])} | {effect['validation_gain']:.1%} |")  # fmt: skip
+        lines += ["", f"The 95 % intervals treat the residuals as correlated in time and across joints (their variance from "
+                  f"{BATCHES} contiguous batches of log rows); they cover the fit's noise, not a bias of the model's structure.", ""]
         for effect in contract["effects"]:
             for alias in effect.get("aliases", []):
                 lines.append(f"- {alias['verdict']}.")

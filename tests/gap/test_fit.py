@@ -127,7 +127,7 @@ def test_two_parameters_get_intervals_that_hold_the_truth_on_correlated_residual
         noise = 0.1 * _ar1(rng, (1, ROWS)) + 0.05 * _ar1(rng, (JOINTS, ROWS))
         y = (truth[0] * x1 + truth[1] * x2 + noise).ravel()
 
-        def evaluate(z: np.ndarray) -> np.ndarray:
+        def evaluate(z: np.ndarray, y: np.ndarray = y) -> np.ndarray:
             values = np.array([vector.from_optimizer(point) for point in z])
             return values[:, :1] * x1.ravel()[None] + values[:, 1:] * x2.ravel()[None] - y[None]
 
