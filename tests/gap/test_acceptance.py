@@ -79,6 +79,13 @@ def value(result: dict, parameter: str) -> float:
     return effect["params"][parameter]["value"]
 
 
+def interval(result: dict, parameter: str) -> tuple[float, float]:
+    """The fitted parameter's 95 % interval, as the JSON reports it."""
+    effect = next(e for e in result["effects"] if parameter in e["params"])
+    low, high = effect["params"][parameter]["interval_95"]
+    return low, high
+
+
 def shrank(result: dict, channel: str) -> bool:
     gap = result["gap"]
     return gap["after"][channel]["nrmse"] < 0.8 * gap["before"][channel]["nrmse"]
@@ -103,28 +110,36 @@ def test_nothing_hidden_names_nothing(session, analysed):
 # --- each effect hidden in turn ---------------------------------------------------------------------------------
 
 HIDDEN = [
-    pytest.param("+latency,latency:delay_s=0.06", "", "latency", "latency.delay_s", 0.06, "pos", id="latency"),
+    pytest.param("+latency,latency:delay_s=0.06", "", "latency", "latency.delay_s", 0.06, "pos", True, id="latency"),
     pytest.param("+controller_gain,controller_gain:p_scale=0.5", "", "controller_gain", "controller_gain.p_scale", 0.5,
-                 "pos", id="controller_gain"),  # fmt: skip
+                 "pos", True, id="controller_gain"),  # fmt: skip
     pytest.param("+sensor_bias,sensor_bias:current_a=0.03", "", "sensor_bias", "sensor_bias.current_a", 0.03,
-                 "current", id="current_offset"),  # fmt: skip
+                 "current", False, id="current_offset"),  # fmt: skip
     # a 1.5° play (SO-ARM100#134 measured 0.87–1°; the effect's bounds 0 … 3°): the replay restarts its teeth on the
     # side the logged duty drives (`Backlash.restore_env`), else the true play replays worse than 1.0°
-    pytest.param("+backlash,backlash:gap_deg=1.5", "", "backlash", "backlash.gap_deg", 1.5, "pos", id="backlash"),
+    pytest.param("+backlash,backlash:gap_deg=1.5", "", "backlash", "backlash.gap_deg", 1.5, "pos", False, id="backlash"),
     # a Coulomb friction of 0.15 N·m, between Rhoban/bam's STS3215 values at 7.4 V (0.052, the nominal here) and at
     # 12 V (0.196): its near-alias viscous_friction screens too (training gain 0.21) and is told apart on validation
     pytest.param("coulomb_friction:base_nm=0.15", "", "coulomb_friction", "coulomb_friction.base_nm", 0.15, "load",
-                 id="coulomb_friction"),  # fmt: skip
+                 False, id="coulomb_friction"),  # fmt: skip
     # the gear train's viscous friction at Rhoban/bam m1.json's 7.4 V value, 0.059 N·m·s/rad, against the STS3215's
     # nominal 0.018: a refit from the nominal (the screen tries it ×0.25 … ×4, `REFIT_FACTORS`)
     pytest.param("viscous_friction:b_nm_s_per_rad=0.059", "", "viscous_friction", "viscous_friction.b_nm_s_per_rad",
-                 0.059, "load", id="viscous_friction"),  # fmt: skip
+                 0.059, "load", False, id="viscous_friction"),  # fmt: skip
     # the nominal twin has back-EMF (ke·ω against the drive voltage): analysed without it, the replay runs too fast
-    pytest.param("", "-back_emf", "back_emf", None, None, "vel", id="back_emf"),
+    pytest.param("", "-back_emf", "back_emf", None, None, "vel", False, id="back_emf"),
 ]
-"""(recorded with, analysed from, effect, parameter, truth, a channel whose test gap must shrink). An effect the
-nominal twin has on without a parameter is hidden by recording the nominal twin and analysing without it.
-supply_sag: test_hidden_effect.py."""
+"""(recorded with, analysed from, effect, parameter, truth, a channel whose test gap must shrink, whether its 95 %
+interval must hold the truth). An effect the nominal twin has on without a parameter is hidden by recording the
+nominal twin and analysing without it. supply_sag: test_hidden_effect.py.
+
+The 95 % interval must hold the truth where `scripts/gap_interval_coverage.py` measured it doing so at most
+recording seeds (seeds 3–6: latency and controller_gain 3 of 4 each, this session's seed 3 among the held;
+docs/gap.md has the table): on this one session that is a regression guard, the coverage is the script's. The
+teacher-forced current offset is fitted 1.4–1.7 % high at every seed (0.0304–0.0305 A against 0.03: the
+teacher-forced current prediction's own mean error, from quantised duty and voltage inputs, which the fit
+absorbs) with intervals of ±0.7–1.3 %: a bias, not noise, that no interval of the noise holds (0 of 4); it is
+checked within 10 %. The friction and backlash cases' coverage is not measured yet: checked within 10 %."""
 
 NOT_TESTED_HERE = {
     "dead_zone": "at its registers' defaults (CW/CCW_Dead_Zone 1 step, Minimum_Startup_Force 1.6 % duty) it acts "
@@ -145,15 +160,18 @@ thermal effects need servos that heat by many °C: `test_hold.py` tests them on 
 is named from a hold's static balance in `test_statics.py` (`test_coverage.py` checks every effect has a place)."""
 
 
-@pytest.mark.parametrize(("spec", "start", "effect", "parameter", "truth", "channel"), HIDDEN)
+@pytest.mark.parametrize(("spec", "start", "effect", "parameter", "truth", "channel", "interval_holds_truth"), HIDDEN)
 def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_test_gap(
-    session, analysed, spec, start, effect, parameter, truth, channel
+    session, analysed, spec, start, effect, parameter, truth, channel, interval_holds_truth
 ):
     result = analysed(session(spec), start)
     assert named(result) == [effect]
     if parameter is not None:
         # latency 0.0565 s, gain 0.501, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°
         assert value(result, parameter) == pytest.approx(truth, rel=0.1)
+    if interval_holds_truth:
+        low, high = interval(result, parameter)
+        assert low <= truth <= high
     # Coulomb: load 0.179 → 0.058; viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
     assert shrank(result, channel)
     # by the validation log-likelihood [nats/sample]: Coulomb 0.541 against viscous' 0.198, viscous 0.547 against 0
