@@ -90,10 +90,9 @@ class BatchArray:
             raise IndexError(f"elements {table.tolist()} outside arrays of {self.size}")
         return table
 
-    def gather(self, index: np.ndarray, out: np.ndarray, envs: slice | np.ndarray | None = None) -> np.ndarray:
-        """Copy `array_e[index[e, j]]` into `out[e, j]` ([n_envs, k], an index table from `index`) and return
-        `out`; with `envs`, of those environments only (row i of `index` and `out` for environment `envs[i]`)."""
-        gather(self.addresses if envs is None else self.addresses[envs], self.size, index, out)
+    def gather(self, index: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Copy `array_e[index[e, j]]` into `out[e, j]` ([n_envs, k], an index table from `index`) and return `out`."""
+        gather(self.addresses, self.size, index, out)
         return out
 
     def scatter(self, index: np.ndarray, values: np.ndarray) -> None:

@@ -23,9 +23,9 @@ def test_gather_reads_the_chosen_elements_of_each_environment(datas):
     qpos = BatchArray([d.qpos for d in datas])
     out = qpos.gather(qpos.index([5, 0, 2]), np.empty((3, 3)))
     np.testing.assert_array_equal(out, [[5, 0, 2], [105, 100, 102], [205, 200, 202]])
-    # one row of elements per environment, and a subset of the environments
-    rows = qpos.index([[1, 2], [3, 4], [5, 6]])[:2]
-    np.testing.assert_array_equal(qpos.gather(rows, np.empty((2, 2)), np.array([2, 0])), [[201, 202], [3, 4]])
+    # one row of elements per environment
+    rows = qpos.index([[1, 2], [3, 4], [5, 6]])
+    np.testing.assert_array_equal(qpos.gather(rows, np.empty((3, 2))), [[1, 2], [103, 104], [205, 206]])
 
 
 def test_scatter_writes_into_each_environments_own_array(datas):
