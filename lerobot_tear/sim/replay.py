@@ -50,7 +50,7 @@ class _Segments:
     start_qd: np.ndarray  # [E, S] rad/s
     start_temperature: np.ndarray  # [E, S] °C
     period_s: np.ndarray  # [E] the log's control period (its mean row spacing within episodes)
-    index: np.ndarray  # [E] the segment's number in the log (its sensor-noise seed is the config's seed + index)
+    index: np.ndarray  # [E] its sensor-noise seed less the config's (default the segment's number in the log)
 
 
 def free_running(
@@ -67,6 +67,8 @@ def free_running(
     candidates: np.ndarray | None = None,
     progress: bool = False,
     executor: Executor | None = None,
+    noise_seeds: np.ndarray | None = None,
+    period_s: float | None = None,
 ) -> Prediction:
     """Replay `log` (a `TelemetryLog`) free-running; see the module docstring.
 
@@ -80,14 +82,26 @@ def free_running(
         on_divergence: "mark" a segment whose model diverged (its rows NaN, `Prediction.diverged`) or "raise".
         vector, candidates: K parameter vectors ([K, len(vector)]) to replay at once: every segment runs once per
             candidate, in the same batches, and each channel is `[K, n_rows, n_joints]`.
-        executor: runs the `workers` jobs (e.g. a process pool kept for many replays, so its processes start once);
-            default a new spawn pool per call when `workers` > 1.
+        executor: runs the `workers` jobs, even a single one (e.g. a process pool kept for many replays, so its
+            processes start once); default this process for one worker, a new spawn pool per call for more.
+        noise_seeds: each segment's sensor-noise seed, added to the config's seed (default: the segment's number in
+            the log). A caller that replays the same stretch of data in different batches gives it the same seed
+            every time, so its prediction does not depend on what it was batched with.
+        period_s: the control period the goals are written at (default: the log's mean row spacing within
+            episodes); a caller replaying parts of one log gives the whole log's, for the same reason.
     """
     config = _config_for(log, config or TwinConfig())
     model = servo_model or config.servo_model()
     codec = So101Codec(make_follower("replay", robot_id, calibration_dir).bus)
-    segments = _segments(log, codec, segment_s)
+    if period_s is not None and not period_s > 0:
+        raise ValueError(f"period_s must be a positive number of seconds, got {period_s}")
+    segments = _segments(log, codec, segment_s, period_s)
     n_segments = len(segments.first_row)
+    if noise_seeds is not None:
+        noise_seeds = np.asarray(noise_seeds, dtype=int)
+        if noise_seeds.shape != (n_segments,):
+            raise ValueError(f"noise_seeds must give one seed per segment ({n_segments}), got shape {noise_seeds.shape}")
+        segments = replace(segments, index=noise_seeds)
     n_candidates = 1 if candidates is None else len(candidates)
     if candidates is not None:
         if vector is None:
@@ -103,7 +117,7 @@ def free_running(
          robot_id, on_divergence, names, None if candidates is None else rows[g])
         for g in groups
     ]  # fmt: skip
-    if len(jobs) == 1:
+    if len(jobs) == 1 and executor is None:
         results = [_run(*jobs[0], progress=progress)]
     elif executor is not None:
         results = list(executor.map(_run, *zip(*jobs)))
@@ -139,13 +153,13 @@ def _config_for(log: Any, config: TwinConfig) -> TwinConfig:
     return replace(config, **changes) if changes else config
 
 
-def _segments(log: Any, codec: So101Codec, segment_s: float) -> _Segments:
+def _segments(log: Any, codec: So101Codec, segment_s: float, period_s: float | None = None) -> _Segments:
     frame = log.frame
     time_s = frame["timestamp"].to_numpy(dtype=float)
     episode = frame["episode_index"].to_numpy()
     # the mean spacing, not the median: a tick of 1/30 s on a 5 ms physics step is logged as 35, 35, 30 ms
     within = np.diff(time_s)[np.diff(episode) == 0]
-    period = float(np.mean(within)) if within.size else 1 / 30
+    period = period_s if period_s is not None else float(np.mean(within)) if within.size else 1 / 30
     rows_per_segment = max(2, round(segment_s / period))
     starts, lengths = [], []
     for index in np.unique(episode):

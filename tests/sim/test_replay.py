@@ -3,6 +3,7 @@
 from dataclasses import dataclass, replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from lerobot_tear.servo.effect import Effect
@@ -87,3 +88,19 @@ def test_several_parameter_candidates_replay_in_one_batch_and_each_is_its_own_mo
     np.testing.assert_array_equal(both["voltage"][1], alone["voltage"])
     rows = ~both.restart
     assert np.nanmean(both["voltage"][1][rows]) < np.nanmean(both["voltage"][0][rows])  # the weaker supply sags more
+
+
+def test_a_stretch_predicts_the_same_whatever_it_is_replayed_with_given_its_seed_and_the_period(own_log):
+    def log_of(*stretches: tuple[int, int]):
+        """The rows of each stretch as an episode of its own, in the order given."""
+        frames = [own_log.frame.iloc[a:b].assign(episode_index=k, frame_index=np.arange(b - a)) for k, (a, b) in enumerate(stretches)]
+        return replace(own_log, frame=pd.concat(frames, ignore_index=True))
+
+    period = float(np.mean(np.diff(own_log.frame["timestamp"])))
+    alone = free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([7]), period_s=period)
+    # after a longer stretch, whose rows shift the mean row spacing and whose segment is numbered first
+    batched = free_running(log_of((300, 701), (0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]), period_s=period)
+    for channel in alone.channels:
+        np.testing.assert_array_equal(alone[channel], batched[channel][401:], err_msg=channel)
+    with pytest.raises(ValueError, match="one seed per segment"):
+        free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]))
