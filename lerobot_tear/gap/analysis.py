@@ -268,7 +268,7 @@ class Analysis:
         self.progress = progress
         self.rng = np.random.default_rng(settings.seed)
         self.start_description = start_description
-        self._free_runs: dict[tuple, FreeRun] = {}
+        self._free_runs: dict[tuple[str, Block], FreeRun] = {}
         self._tf: dict[str, dict[str, np.ndarray]] = {}
         self._excitation: dict[Candidate, float] = {}
         self._hold_balance: HoldBalance | None = None
@@ -288,6 +288,7 @@ class Analysis:
         ambient = self._fit_ambient()
         self.original = (self.data, self.replayer)
         self.fit_blocks = _spread(train, settings.fit_blocks)
+        self._free_run(self.model, self.fit_blocks + self.val_blocks)  # one batch for the delay, noise check, diagnostics
         baseline_train = self._free_run(self.model, self.fit_blocks)
         delay = align.estimate_delay(self.data, baseline_train, rng=self.rng)
         offset = align.estimate_offset(self.data, baseline_train, rng=self.rng)
@@ -339,10 +340,30 @@ class Analysis:
         )
 
     def _free_run(self, model: ServoModel, blocks: list[Block]) -> FreeRun:
-        key = (self._key(model), tuple((b.start, b.stop) for b in blocks))
-        if key not in self._free_runs:
-            self._free_runs[key] = self.replayer.free_run(model, blocks)
-        return self._free_runs[key]
+        """`model`'s free run over `blocks`, from the cache of each block's prediction: the blocks not replayed yet
+        with this model run in one batch (a block's prediction does not depend on its batch, `Replayer.free_run`),
+        so the noise check, diagnostics and validation reuse what the delay estimate and earlier rounds ran."""
+        key = self._key(model)
+        missing = list(dict.fromkeys(b for b in blocks if (key, b) not in self._free_runs))
+        if missing:
+            run = self.replayer.free_run(model, missing)
+            self._free_runs |= {(key, b): run.part(k) for k, b in enumerate(missing)}
+        return FreeRun.joined([self._free_runs[key, b] for b in blocks])
+
+    def _prefetch(self, requests: list[tuple[ServoModel, list[Block]]]) -> None:
+        """Fill the free-run cache for several models at once: side by side in the worker pool with `--workers` of
+        2 or more (`Replayer.free_runs`); nothing to gain with one, where each runs when it is first asked for."""
+        if self.replayer.workers <= 1:
+            return
+        missing: dict[str, tuple[ServoModel, list[Block]]] = {}
+        for model, blocks in requests:
+            key = self._key(model)
+            todo = [b for b in blocks if (key, b) not in self._free_runs and b not in missing.get(key, (None, []))[1]]
+            if todo:
+                missing.setdefault(key, (model, []))[1].extend(todo)
+        runs = self.replayer.free_runs(list(missing.values()))
+        for (key, (_, blocks)), run in zip(missing.items(), runs):
+            self._free_runs |= {(key, b): run.part(k) for k, b in enumerate(blocks)}
 
     def _teacher_forced(self, model: ServoModel) -> dict[str, np.ndarray]:
         key = self._key(model)
@@ -569,10 +590,14 @@ class Analysis:
                 floor = max(settings.screen_gain, SHORTLIST_SHARE * ranked[0].train_gain)
                 ranked = [s for s in ranked if s.train_gain >= floor]
             shortlist = ranked[: settings.shortlist]
+            refits = [self._guarded(s.candidate, lambda: self._refit(s, sigma)) for s in shortlist]
+            # every shortlisted model's validation replay at once (side by side with --workers of 2 or more)
+            self._prefetch([(r[0], self.val_blocks) for s, r in zip(shortlist, refits)
+                            if r is not None and s.candidate.engine != STATIC_ENGINE])  # fmt: skip
             results = []
-            for screen in tqdm(shortlist, desc=f"round {round_}: validating", unit="candidate",
-                               disable=not self.progress, leave=False):  # fmt: skip
-                validation = self._guarded(screen.candidate, lambda: self._validate(screen, sigma))
+            for screen, refit in tqdm(list(zip(shortlist, refits)), desc=f"round {round_}: validating", unit="candidate",
+                                      disable=not self.progress, leave=False):  # fmt: skip
+                validation = None if refit is None else self._guarded(screen.candidate, lambda: self._validate(screen, sigma, refit))
                 if validation is None:
                     continue
                 validations.append((round_, screen.candidate, validation))
@@ -772,7 +797,9 @@ class Analysis:
         best.sort(key=lambda entry: (not entry[0], -entry[1]))  # clear of protection first, then the strongest
         return sorted((b for _, _, b in best[:count]), key=lambda b: b.start)
 
-    def _validate(self, screen: Screen, sigma: np.ndarray) -> Validation:
+    def _refit(self, screen: Screen, sigma: np.ndarray) -> tuple[ServoModel, np.ndarray, Fit | None]:
+        """The candidate's model at its final values (with the values and their fit): a free-running screen's
+        refitted by output error, the others' as screened."""
         candidate = screen.candidate
         model = candidate.model(self.model)
         vector = candidate.vector(model)
@@ -795,6 +822,13 @@ class Analysis:
             vector.set_fitted(values, fitted.intervals, data=[s.name for s in self.data.sources],
                               method=f"model-gap workflow: {candidate.engine.replace('_', '-')} screen, "
                                      "output-error refit on training blocks")  # fmt: skip
+        return model, values, fitted
+
+    def _validate(self, screen: Screen, sigma: np.ndarray,
+                  refit: tuple[ServoModel, np.ndarray, Fit | None] | None = None) -> Validation:  # fmt: skip
+        """Score the refitted candidate (`_refit`, unless given) against the current model on the validation blocks."""
+        candidate = screen.candidate
+        model, values, fitted = refit or self._refit(screen, sigma)
         intervals = fitted.intervals if fitted is not None else np.zeros((0, 2))
         static = candidate.engine == STATIC_ENGINE
         if static:
@@ -922,8 +956,13 @@ class Analysis:
         """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance)."""
         blocks = self.test_blocks
         data, replayer = self.original
-        start_run, start_tf = replayer.free_run(self.start, blocks), replayer.teacher_forced(self.start)
-        self.replayer.env_seconds += replayer.env_seconds if replayer is not self.replayer else 0.0
+        if replayer is self.replayer:  # the data were not realigned: both models replay the same test data
+            self._prefetch([(self.start, blocks), (self.model, blocks)])
+            start_run = self._free_run(self.start, blocks)
+        else:
+            start_run = replayer.free_run(self.start, blocks)
+            self.replayer.env_seconds += replayer.env_seconds
+        start_tf = replayer.teacher_forced(self.start)
         before, after = score(data, blocks, start_run, start_tf), self._scores(self.model, blocks)
         rng = np.random.default_rng(self.settings.seed + 7)
         draws = [rng.integers(0, len(blocks), len(blocks)) for _ in range(self.settings.bootstrap)]

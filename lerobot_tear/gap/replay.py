@@ -20,7 +20,7 @@ from __future__ import annotations
 import atexit
 import multiprocessing
 from collections.abc import Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -74,6 +74,22 @@ class FreeRun:
     diverged: np.ndarray
     """[K, blocks] the model diverged in that block (its rows are NaN)."""
 
+    def part(self, k: int) -> FreeRun:
+        """The predictions of the `k`-th block only (as if it had been replayed alone)."""
+        mine = self.block == k
+        return FreeRun(self.rows[mine], np.zeros(int(mine.sum()), dtype=self.block.dtype), self.scored[mine],
+                       {c: v[:, mine] for c, v in self.channels.items()}, self.diverged[:, k : k + 1])  # fmt: skip
+
+    @staticmethod
+    def joined(parts: Sequence[FreeRun]) -> FreeRun:
+        """One free run over the blocks of `parts` (one block each, same K), in their order."""
+        return FreeRun(
+            np.concatenate([p.rows for p in parts]), np.concatenate([np.full(len(p.rows), k) for k, p in enumerate(parts)]),
+            np.concatenate([p.scored for p in parts]),
+            {c: np.concatenate([p.channels[c] for p in parts], axis=1) for c in parts[0].channels},
+            np.concatenate([p.diverged for p in parts], axis=1),
+        )  # fmt: skip
+
 
 class Replayer:
     """Replays models over one `GapData` (see the module docstring)."""
@@ -116,7 +132,30 @@ class Replayer:
         vector: ParameterVector | None = None,
         candidates: np.ndarray | None = None,
     ) -> FreeRun:
-        """Free-run `model` (or K candidates of `vector`'s entries) over `blocks`, each restarted at its start."""
+        """Free-run `model` (or K candidates of `vector`'s entries) over `blocks`, each restarted at its start.
+
+        A block's sensor noise is seeded by its number in the split (`Block.index`) and the goals are written at the
+        data's period, so its prediction is the same whichever blocks it is replayed with (the analysis caches
+        predictions per block)."""
+        k = 1 if candidates is None else len(candidates)
+        workers = self.workers if k * len(blocks) >= 2 * self.workers else 1
+        run = self._replay(model, blocks, vector, candidates, workers, worker_pool(workers))
+        self.env_seconds += k * sum(len(b) for b in blocks) * self.period_s
+        return run
+
+    def free_runs(self, requests: Sequence[tuple[ServoModel, Sequence[Block]]]) -> list[FreeRun]:
+        """`free_run` of several models: with more than one worker each model's replay is a job of the worker pool,
+        so the models replay side by side (a batched twin runs one model; with one worker they run in turn)."""
+        pool = worker_pool(self.workers)
+        if pool is None or len(requests) < 2:
+            return [self.free_run(model, blocks) for model, blocks in requests]
+        with ThreadPoolExecutor(len(requests)) as waiting:  # threads that only wait for the pool's processes
+            runs = list(waiting.map(lambda request: self._replay(*request, None, None, 1, pool), requests))
+        self.env_seconds += sum(len(b) for _, blocks in requests for b in blocks) * self.period_s
+        return runs
+
+    def _replay(self, model: ServoModel, blocks: Sequence[Block], vector: ParameterVector | None,
+                candidates: np.ndarray | None, workers: int, executor: Executor | None) -> FreeRun:  # fmt: skip
         frame = self.data.log.frame
         rows = np.concatenate([b.rows for b in blocks])
         block = np.concatenate([np.full(len(b), k) for k, b in enumerate(blocks)])
@@ -126,14 +165,14 @@ class Replayer:
         log = replace(self.data.log, frame=sub)
         names = None if vector is None else vector.names
         k = 1 if candidates is None else len(candidates)
-        workers = self.workers if k * len(blocks) >= 2 * self.workers else 1
         prediction = free_running(
             log, config=self.twin, servo_model=model, segment_s=1e9, on_divergence="mark", progress=self.progress,
-            workers=workers, executor=worker_pool(workers),
+            workers=workers, executor=executor,
             vector=None if candidates is None else ParameterVector.from_names(model, names),
             candidates=None if candidates is None else np.asarray(candidates, dtype=float),
+            noise_seeds=np.array([b.index for b in blocks]),
+            period_s=self.period_s,
         )  # fmt: skip
-        self.env_seconds += k * len(rows) * self.period_s
         channels = {c: prediction[c] if candidates is not None else prediction[c][None] for c in FREE_RUN_CHANNELS}
         diverged = np.asarray(prediction.diverged).reshape(k, len(blocks))
         offset = np.concatenate([np.arange(len(b)) for b in blocks])
