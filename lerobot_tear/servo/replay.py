@@ -180,7 +180,10 @@ def _sensed_current(model: ServoModel, probe: _Probe, duty: np.ndarray, voltage_
 def _thermal(
     inputs: ReplayInputs, model: ServoModel, network: ThermalNetwork, idle_a: float, ambient_c: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Winding and case temperatures [(K,) n_rows, n_joints] from the measured currents, episode by episode."""
+    """Winding and case temperatures [(K,) n_rows, n_joints] from the measured currents, episode by episode.
+
+    Candidates whose values do not reach the thermal channel (a supply resistance, a sensor offset) share one
+    simulation: when no input of the first candidate's carried a candidate axis, its result is every one's."""
     candidates = _candidate_count(model)
     shape = inputs.duty.shape if candidates is None else (candidates, *inputs.duty.shape)
     winding, case = np.empty(shape), np.empty(shape)
@@ -188,12 +191,17 @@ def _thermal(
         rows = np.flatnonzero(inputs.episode == episode)
         for k in range(candidates or 1):
             pick = (lambda a: a) if candidates is None else (lambda a, k=k: a[k])
-            w, c = _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, k if candidates else None)
+            w, c, per_candidate = _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, k if candidates else None)
             pick(winding)[rows], pick(case)[rows] = w, c
+            if candidates and not per_candidate:
+                winding[:, rows], case[:, rows] = w, c
+                break
     return winding, case
 
 
 def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidate):
+    """One episode's winding and case temperatures of one candidate (None: no candidate axis), and whether any of
+    their inputs (network, ambient, resistance, electrical prediction) differed between candidates."""
     t = inputs.time_s[rows]
     dt = float(np.mean(np.diff(t))) if len(rows) > 1 else 1.0  # mean: ticks on a coarse physics step alternate
     measured = inputs.temperature_c[rows]
@@ -202,10 +210,12 @@ def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidate)
     voltage = inputs.voltage_v[rows]
     n = duty.shape[1]
     net = _network_of(network, candidate, n)
+    per_candidate = any(np.ndim(getattr(network, f)) == 3 for f in _NETWORK_FIELDS)
     probe = _Probe(measured, measured, t[:, None])
     ambient = np.full((len(rows), 1), float(ambient_c))
     for effect in model.effects.implementing("ambient"):
         ambient = effect.ambient(ambient, probe)
+    per_candidate |= np.ndim(ambient) == 3
     ambient = _take(ambient, candidate, duty.shape) if candidate is not None else np.broadcast_to(ambient, duty.shape)
     start = np.stack([measured[0], measured[0]], axis=-1)
     winding = measured.astype(float)
@@ -214,13 +224,14 @@ def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidate)
         resistance, _ = model.motor_constants(winding, measured)
         electrical = _electrical(sub, model, _Probe(winding, measured, t[:, None]), voltage)
         if candidate is not None:
+            per_candidate |= np.ndim(resistance) == 3 or np.ndim(electrical) == 3
             resistance = _take(resistance, candidate, duty.shape)
             electrical = _take(electrical, candidate, duty.shape)
         motor_current = motor_current_a(duty, sensed, np.nan_to_num(electrical))
         heat = np.stack([motor_current**2 * resistance, np.broadcast_to(voltage * idle_a, duty.shape), ambient], axis=-1)
         states = net.simulate(start, np.nan_to_num(heat), dt)
         winding = states[..., 0]
-    return states[..., 0], states[..., 1]
+    return states[..., 0], states[..., 1], per_candidate
 
 
 def motor_current_a(duty: np.ndarray, sensed_current_a: np.ndarray, predicted_sensed_a: Any = 0.0) -> np.ndarray:
@@ -263,4 +274,7 @@ def _network_of(network: ThermalNetwork, candidate: int | None, n: int) -> Therm
             value = value[candidate]
         return np.broadcast_to(value.reshape(-1) if value.size in (1, n) else value, (n,))
 
-    return ThermalNetwork(*(pick(getattr(network, f)) for f in ("c_winding_j_per_k", "r_winding_case_k_per_w", "c_case_j_per_k", "r_case_ambient_k_per_w")))
+    return ThermalNetwork(*(pick(getattr(network, f)) for f in _NETWORK_FIELDS))
+
+
+_NETWORK_FIELDS = ("c_winding_j_per_k", "r_winding_case_k_per_w", "c_case_j_per_k", "r_case_ambient_k_per_w")
