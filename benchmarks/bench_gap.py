@@ -13,7 +13,9 @@ what a user runs. The baseline, timed in the same run on the same machine, is th
 `--baseline-s` seconds (the CI acceptance session's length). Reports a Markdown table: wall time, simulated
 seconds of free-running replay, the ratio to the baseline and the target (under 2 minutes for an hour).
 The analysis caps the blocks it replays (validation 12, test 20, fit 4) and subsamples teacher-forced fits to
-20,000 rows, so its cost grows far slower than the data.
+20,000 rows, so its cost grows far slower than the data. `--workers 2` is `lerobot-tear gap --workers=2`: the
+free-running replays in two processes (one model's blocks split between them, the shortlisted models side by
+side); the table says how many the figures used.
 """
 
 from __future__ import annotations
@@ -98,7 +100,8 @@ def main_(argv: list[str] | None = None) -> None:
     session = recorded(args.out, args.minutes, args.record_minutes)
     baseline = timed(first_seconds(session, args.baseline_s, args.out), args.out / "baseline", args.workers)
     full = timed(session, args.out / "full", args.workers)
-    print(f"{args.minutes:g} min = {round(args.minutes / args.record_minutes)} episodes of one {args.record_minutes:g} min session")
+    print(f"{args.minutes:g} min = {round(args.minutes / args.record_minutes)} episodes of one {args.record_minutes:g} min "
+          f"session; --workers={args.workers} for both analyses")
     print("| data | rows | candidates | named | wall [s] | replay [sim s] | wall / baseline |")
     print("|---|---|---|---|---|---|---|")
     for name, entry in ((f"first {args.baseline_s:g} s (baseline)", baseline), (f"{args.minutes:g} min", full)):
