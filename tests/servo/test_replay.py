@@ -57,6 +57,23 @@ def test_many_candidate_parameter_vectors_are_predicted_in_one_call():
     assert prediction["temperature"].shape == (3, ROWS, N)
 
 
+@pytest.mark.parametrize("parameter, values, heats", [
+    ("supply_sag.r_ohm", [0.0, 0.2, 0.4], False),  # the supply sags; the heat comes from the measured current
+    ("motor.r25_ohm", [2.0, 2.5, 3.0], True),  # the same current heats a higher resistance more
+])  # fmt: skip
+def test_each_candidates_temperature_is_what_it_predicts_alone(parameter, values, heats):
+    measured = inputs(duty=0.5, current=0.25, temperature=30.0, dt=1.0)
+    conditions = OperatingConditions(supply_v=5.0, ambient_c=25.0)
+    model = ServoModel("sts3215_c001", COLD)
+    ParameterVector.from_names(model, [parameter]).set_batch(np.array(values)[:, None], layout="replay")
+    batch = teacher_forced(measured, model, ["temperature"], conditions=conditions)["temperature"]
+    for k, value in enumerate(values):
+        alone = ServoModel("sts3215_c001", COLD)
+        ParameterVector.from_names(alone, [parameter]).set([value])
+        np.testing.assert_array_equal(batch[k], teacher_forced(measured, alone, ["temperature"], conditions=conditions)["temperature"])
+    assert (np.ptp(batch[:, -1], axis=0) > 0.1).all() == heats
+
+
 @pytest.fixture(scope="module")
 def own_log(tmp_path_factory):
     from lerobot_tear.sim.scenarios import MixScenario
