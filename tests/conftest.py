@@ -16,6 +16,14 @@
   are tiny and run at batch 1 as deployed; on a shared two-core machine a second thread only waits on the
   first (measured 3-10x slower under load), and a fixed thread count also fixes the order of floating-point
   reductions behind the exact numbers some tests document.
+
+`make test` runs the suite on two pytest-xdist workers, each test file whole on one worker (`--dist=loadfile`,
+so a module fixture is built once), then the `realtime` tests alone: those whose bus emulator must answer in
+real time. They are every test that needs `patient_bus_client` (marked here) and those that run the emulator
+inside a LeRobot console script (`lerobot-record`, `lerobot-rollout`; marked where they are), where no fixture
+can widen the reply window. With the second core busy with another worker the emulator missed LeRobot's
+window three times in a row (CI, December 2026), so they get the machine to themselves, as a real arm's bus
+would.
 """
 
 import gc
@@ -31,6 +39,13 @@ import scservo_sdk as scs
 import torch
 
 from lerobot_tear.paths import CALIBRATION
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark `realtime` every test that needs the emulated bus to answer within LeRobot's reply window."""
+    for item in items:
+        if "patient_bus_client" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.realtime)
 
 
 @pytest.fixture(scope="module", autouse=True)
