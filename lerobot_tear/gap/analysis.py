@@ -3,7 +3,7 @@
 `analyse(data, model, settings)` runs, in this order (the report follows it):
 
 1. **Split** the data into train / validation / test blocks (`lerobot_tear.gap.split`); the test blocks are
-   not replayed until step 8.
+   not scored until step 8 (their predictions are computed earlier, in batches with other blocks, and kept).
 2. **Conditions**: an ambient temperature the data do not state is fitted to the training temperatures
    (teacher-forced thermal replay of the starting model), before any effect.
 3. **Delay and alignment** (`lerobot_tear.gap.align`): the command-to-response delay beyond the model's,
@@ -290,7 +290,8 @@ class Analysis:
         ambient = self._fit_ambient()
         self.original = (self.data, self.replayer)
         self.fit_blocks = _spread(train, settings.fit_blocks)
-        self._free_run(self.model, self.fit_blocks + self.val_blocks)  # one batch for the delay, noise check, diagnostics
+        # one batch for the delay, noise check and diagnostics, and the test gap's "before" (not scored until step 8)
+        self._free_run(self.model, self.fit_blocks + self.val_blocks + self.test_blocks)
         baseline_train = self._free_run(self.model, self.fit_blocks)
         delay = align.estimate_delay(self.data, baseline_train, rng=self.rng)
         offset = align.estimate_offset(self.data, baseline_train, rng=self.rng)
@@ -353,10 +354,8 @@ class Analysis:
         return FreeRun.joined([self._free_runs[key, b] for b in blocks])
 
     def _prefetch(self, requests: list[tuple[ServoModel, list[Block]]]) -> None:
-        """Fill the free-run cache for several models at once: side by side in the worker pool with `--workers` of
-        2 or more (`Replayer.free_runs`); nothing to gain with one, where each runs when it is first asked for."""
-        if self.replayer.workers <= 1:
-            return
+        """Fill the free-run cache for several models at once, each model's blocks in one batch: side by side in the
+        worker pool with `--workers` of 2 or more (`Replayer.free_runs`), in turn with one."""
         missing: dict[str, tuple[ServoModel, list[Block]]] = {}
         for model, blocks in requests:
             key = self._key(model)
@@ -615,7 +614,12 @@ class Analysis:
             # yet the offset's 38 % beat the sag's mean 30 %)
             screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
             candidate = screen.candidate
-            aliases = self._aliases(candidate, round_screens, results, sigma, round_, validations)
+            alias_refits = {s.candidate: self._refit(s, sigma) for s in self._unvalidated_aliases(candidate, round_screens, results)}
+            # replayed side by side: the near-aliases' validations, and the accepted model's training blocks (the next
+            # round's σ) and test blocks (the test gap's "after" if no later round accepts another effect)
+            self._prefetch([(refit[0], self.val_blocks) for c, refit in alias_refits.items() if c.engine != STATIC_ENGINE]
+                           + [(validation.model, (self.fit_blocks if round_ < settings.max_terms else []) + self.test_blocks)])  # fmt: skip
+            aliases = self._aliases(candidate, round_screens, results, sigma, round_, validations, alias_refits)
             self.model = validation.model
             entry = Accepted(candidate, validation, round_, self._parameters(candidate, validation), None, aliases)
             entry.derived = self._derived(candidate)
@@ -904,24 +908,35 @@ class Analysis:
             out[channel] = float(np.sqrt(np.mean(difference**2)) / LSB[channel]) if difference.size else 0.0
         return out
 
-    def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma, round_, validations) -> list[dict]:
-        """For each near-alias of the accepted effect: did the validation data tell them apart?"""
-        profile = profile_of(chosen.effect)
-        out = []
+    @staticmethod
+    def _alias_screens(chosen: Candidate, screens: list[Screen]) -> list[Screen]:
+        """The best screen of each near-alias of `chosen` that was screened (in the profile's order)."""
         by_effect: dict[str, Screen] = {}
         for s in screens:
             if s.candidate.effect not in by_effect or s.train_gain > by_effect[s.candidate.effect].train_gain:
                 by_effect[s.candidate.effect] = s
+        return [by_effect[alias] for alias in profile_of(chosen.effect).aliases if alias in by_effect]
+
+    def _unvalidated_aliases(self, chosen: Candidate, screens: list[Screen], results) -> list[Screen]:
+        """The near-aliases of `chosen` that `_aliases` validates: screened with a gain but not validated yet."""
+        validated = {s.candidate for s, _ in results}
+        return [s for s in self._alias_screens(chosen, screens)
+                if s.candidate not in validated and s.fit is not None and s.train_gain > 0]  # fmt: skip
+
+    def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma, round_, validations,
+                 refits: dict[Candidate, tuple[ServoModel, np.ndarray, Fit | None]]) -> list[dict]:  # fmt: skip
+        """For each near-alias of the accepted effect: did the validation data tell them apart? (`refits`: the
+        `_refit` of each of `_unvalidated_aliases`.)"""
+        profile = profile_of(chosen.effect)
+        out = []
         validated = {s.candidate: v for s, v in results}
         chosen_validation = validated[chosen]
         regime = profile.separating_regime
-        for alias in profile.aliases:
-            screen = by_effect.get(alias)
-            if screen is None:
-                continue
+        for screen in self._alias_screens(chosen, screens):
+            alias = screen.candidate.effect
             validation = validated.get(screen.candidate)
-            if validation is None and screen.fit is not None and screen.train_gain > 0:
-                validation = self._validate(screen, sigma)
+            if validation is None and screen.candidate in refits:
+                validation = self._validate(screen, sigma, refits[screen.candidate])
                 validations.append((round_, screen.candidate, validation))
             out.append(_alias_entry(chosen, alias, chosen_validation, validation, screen.train_gain,
                                     regime or profile_of(alias).separating_regime))  # fmt: skip
