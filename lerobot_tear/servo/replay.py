@@ -180,28 +180,24 @@ def _sensed_current(model: ServoModel, probe: _Probe, duty: np.ndarray, voltage_
 def _thermal(
     inputs: ReplayInputs, model: ServoModel, network: ThermalNetwork, idle_a: float, ambient_c: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Winding and case temperatures [(K,) n_rows, n_joints] from the measured currents, episode by episode.
-
-    Candidates whose values do not reach the thermal channel (a supply resistance, a sensor offset) share one
-    simulation: when no input of the first candidate's carried a candidate axis, its result is every one's."""
+    """Winding and case temperatures [(K,) n_rows, n_joints] from the measured currents, episode by episode."""
     candidates = _candidate_count(model)
     shape = inputs.duty.shape if candidates is None else (candidates, *inputs.duty.shape)
     winding, case = np.empty(shape), np.empty(shape)
     for episode in np.unique(inputs.episode):
         rows = np.flatnonzero(inputs.episode == episode)
-        for k in range(candidates or 1):
-            pick = (lambda a: a) if candidates is None else (lambda a, k=k: a[k])
-            w, c, per_candidate = _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, k if candidates else None)
-            pick(winding)[rows], pick(case)[rows] = w, c
-            if candidates and not per_candidate:
-                winding[:, rows], case[:, rows] = w, c
-                break
+        w, c = _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidates)
+        winding[..., rows, :], case[..., rows, :] = w, c
     return winding, case
 
 
-def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidate):
-    """One episode's winding and case temperatures of one candidate (None: no candidate axis), and whether any of
-    their inputs (network, ambient, resistance, electrical prediction) differed between candidates."""
+def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidates):
+    """One episode's winding and case temperatures [(K,) rows, n_joints], every candidate's in the same arrays.
+
+    The fixed-point passes run on [K, rows, n_joints] arrays where a candidate axis reaches them (each element
+    the arithmetic of its own candidate), and the network filters each candidate's heat with its own network.
+    Candidates whose values do not reach the thermal channel (a supply resistance, a sensor offset) share one
+    simulation: no input then carries the candidate axis, and the one result is every candidate's."""
     t = inputs.time_s[rows]
     dt = float(np.mean(np.diff(t))) if len(rows) > 1 else 1.0  # mean: ticks on a coarse physics step alternate
     measured = inputs.temperature_c[rows]
@@ -209,29 +205,29 @@ def _thermal_episode(inputs, rows, model, network, idle_a, ambient_c, candidate)
     sensed = np.abs(inputs.current_a[rows])
     voltage = inputs.voltage_v[rows]
     n = duty.shape[1]
-    net = _network_of(network, candidate, n)
-    per_candidate = any(np.ndim(getattr(network, f)) == 3 for f in _NETWORK_FIELDS)
     probe = _Probe(measured, measured, t[:, None])
     ambient = np.full((len(rows), 1), float(ambient_c))
     for effect in model.effects.implementing("ambient"):
         ambient = effect.ambient(ambient, probe)
-    per_candidate |= np.ndim(ambient) == 3
-    ambient = _take(ambient, candidate, duty.shape) if candidate is not None else np.broadcast_to(ambient, duty.shape)
+    networks = [_network_of(network, k, n) for k in range(candidates)] if candidates else [_network_of(network, None, n)]
+    per_network = any(np.ndim(getattr(network, f)) == 3 for f in _NETWORK_FIELDS)
     start = np.stack([measured[0], measured[0]], axis=-1)
     winding = measured.astype(float)
     sub = replace(inputs, duty=duty, velocity_rad_s=inputs.velocity_rad_s[rows], voltage_v=voltage)
     for _ in range(FIXED_POINT_ITERATIONS):
         resistance, _ = model.motor_constants(winding, measured)
         electrical = _electrical(sub, model, _Probe(winding, measured, t[:, None]), voltage)
-        if candidate is not None:
-            per_candidate |= np.ndim(resistance) == 3 or np.ndim(electrical) == 3
-            resistance = _take(resistance, candidate, duty.shape)
-            electrical = _take(electrical, candidate, duty.shape)
         motor_current = motor_current_a(duty, sensed, np.nan_to_num(electrical))
-        heat = np.stack([motor_current**2 * resistance, np.broadcast_to(voltage * idle_a, duty.shape), ambient], axis=-1)
-        states = net.simulate(start, np.nan_to_num(heat), dt)
+        parts = np.broadcast_arrays(motor_current**2 * resistance, voltage * idle_a, ambient, duty)[:3]
+        heat = np.nan_to_num(np.stack(parts, axis=-1))  # [(K,) rows, n, 3]
+        if heat.ndim == 4 or per_network:
+            states = np.stack([net.simulate(start, heat[k] if heat.ndim == 4 else heat, dt) for k, net in enumerate(networks)])
+        else:
+            states = networks[0].simulate(start, heat, dt)
         winding = states[..., 0]
-    return states[..., 0], states[..., 1], per_candidate
+    if candidates:
+        states = np.broadcast_to(states, (candidates, *duty.shape, 2))
+    return states[..., 0], states[..., 1]
 
 
 def motor_current_a(duty: np.ndarray, sensed_current_a: np.ndarray, predicted_sensed_a: Any = 0.0) -> np.ndarray:
@@ -244,11 +240,6 @@ def motor_current_a(duty: np.ndarray, sensed_current_a: np.ndarray, predicted_se
     with np.errstate(divide="ignore", invalid="ignore"):
         current = np.where(resolved, np.abs(sensed_current_a), np.abs(predicted_sensed_a)) / magnitude
     return np.where(duty == 0, 0.0, current)
-
-
-def _take(value: Any, candidate: int, shape: tuple[int, int]) -> np.ndarray:
-    value = np.asarray(value)
-    return np.broadcast_to(value[candidate] if value.ndim == 3 else value, shape)
 
 
 def _candidate_count(model: ServoModel) -> int | None:
