@@ -35,6 +35,7 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 from typing import TypeVar
 
 import numpy as np
@@ -676,8 +677,12 @@ class Analysis:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
             noise = sensor_noise_counts(model)
+            # a teacher-forced prediction replays only the episodes of the rows it is scored on (static: every row)
+            episodes = np.unique(data.episode_index[rows]).tolist()
+            local = np.searchsorted(self.replayer.episode_rows(episodes), rows)
 
-            def residual_of(prediction: dict[str, np.ndarray]) -> np.ndarray:
+            def residual_of(prediction: dict[str, np.ndarray], at: np.ndarray = local) -> np.ndarray:
+                """Residual vectors [K, n] of `prediction`, whose rows `at` are the scored `rows`."""
                 parts = []
                 for channel in channels:
                     c = SCORED_CHANNELS.index(channel)
@@ -685,7 +690,7 @@ class Analysis:
                     ok = data.scored[channel][rows].T  # [joints, rows]: each joint's series contiguous
                     # compared as the register would read it: a sag of a fraction of Present_Voltage's 0.1 V count
                     # fitted against the continuous prediction comes out 8 % high (see `expected_reading`)
-                    predicted = prediction[channel][:, rows]
+                    predicted = prediction[channel][:, at]
                     if channel in READ_AS_REGISTER:
                         predicted = expected_reading(predicted, LSB[channel], noise[channel])
                     r = ((predicted - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
@@ -697,15 +702,18 @@ class Analysis:
                 return np.concatenate([np.broadcast_to(rows, (len(data.joints), len(rows)))[data.scored[c][rows].T]
                                        for c in channels] or [np.zeros(0, dtype=int)])  # fmt: skip
 
-            predict = self.hold_balance.predict if static else self.replayer.teacher_forced
+            if static:
+                predict, at = self.hold_balance.predict, rows
+            else:
+                predict, at = partial(self.replayer.teacher_forced, episodes=episodes), local
 
             def evaluate(z: np.ndarray) -> np.ndarray:
                 values = vector.from_optimizer(z) if len(vector) else None
                 prediction = predict(model, vector, values) if len(vector) else predict(model)
-                return residual_of(prediction)
+                return residual_of(prediction, at)
 
             current = self._static_prediction(self.model) if static else self._teacher_forced(self.model)
-            return evaluate, residual_of(current)[0], channels, rows_of()
+            return evaluate, residual_of(current, rows)[0], channels, rows_of()
 
         def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
             """The residual vectors [K, n] and the log row of each entry [n]."""

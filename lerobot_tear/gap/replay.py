@@ -33,6 +33,7 @@ from lerobot_tear.servo.replay import teacher_forced
 from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.replay import free_running
 from lerobot_tear.sim.twin import TwinConfig
+from lerobot_tear.telemetry.log import TelemetryLog
 
 FREE_RUN_CHANNELS = ("pos", "vel", "load", "current", "voltage", "status")
 TEACHER_FORCED_CHANNELS = ("current", "voltage", "temperature")
@@ -107,6 +108,7 @@ class Replayer:
         self.progress = progress
         self.env_seconds = 0.0
         """Simulated seconds of free-running replay so far, summed over environments (the cost of the analysis)."""
+        self._episode_logs: dict = {}
 
     @property
     def period_s(self) -> float:
@@ -179,14 +181,30 @@ class Replayer:
         return FreeRun(rows, block, offset >= self.settle_rows, channels, diverged)
 
     def teacher_forced(
-        self, model: ServoModel, vector: ParameterVector | None = None, candidates: np.ndarray | None = None
+        self, model: ServoModel, vector: ParameterVector | None = None, candidates: np.ndarray | None = None,
+        episodes: Sequence[int] | None = None,
     ) -> dict[str, np.ndarray]:
-        """Teacher-forced current, voltage and temperature of every row: [K, rows, joints] per channel."""
+        """Teacher-forced current, voltage and temperature of every row: [K, rows, joints] per channel.
+
+        With `episodes`, only the rows of those episodes (`episode_rows(episodes)`, in log order): each episode's
+        thermal replay starts from its own first reading, so their predictions are those of the whole log's."""
+        log = self.data.log if episodes is None else self._episode_log(tuple(episodes))
         if candidates is None:
-            prediction = teacher_forced(self.data.log, model, conditions=self.conditions)
+            prediction = teacher_forced(log, model, conditions=self.conditions)
             return {c: np.asarray(prediction[c])[None] for c in TEACHER_FORCED_CHANNELS}
         batch = clone(model)
         ParameterVector.from_names(batch, vector.names).set_batch(np.asarray(candidates, dtype=float), layout="replay")
-        prediction = teacher_forced(self.data.log, batch, conditions=self.conditions)
-        shape = (len(candidates), len(self.data.log), len(self.data.joints))
+        prediction = teacher_forced(log, batch, conditions=self.conditions)
+        shape = (len(candidates), len(log), len(self.data.joints))
         return {c: np.broadcast_to(np.asarray(prediction[c]), shape) for c in TEACHER_FORCED_CHANNELS}
+
+    def episode_rows(self, episodes: Sequence[int]) -> np.ndarray:
+        """The log rows of `episodes`, in log order (the rows `teacher_forced(..., episodes=)` predicts)."""
+        return np.flatnonzero(np.isin(self.data.episode_index, np.asarray(episodes)))
+
+    def _episode_log(self, episodes: tuple[int, ...]) -> TelemetryLog:
+        """The log of `episodes` only (kept: a teacher-forced fit replays the same training episodes many times)."""
+        if self._episode_logs.get("episodes") != episodes:
+            frame = self.data.log.frame.iloc[self.episode_rows(episodes)].reset_index(drop=True)
+            self._episode_logs = {"episodes": episodes, "log": replace(self.data.log, frame=frame)}
+        return self._episode_logs["log"]
