@@ -1,6 +1,8 @@
 """Teacher-forced replay: each channel predicted from the others' measurements, checked by hand on synthetic
 inputs, and at noise level on a log the same model recorded."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -57,21 +59,36 @@ def test_many_candidate_parameter_vectors_are_predicted_in_one_call():
     assert prediction["temperature"].shape == (3, ROWS, N)
 
 
-@pytest.mark.parametrize("parameter, values, heats", [
-    ("supply_sag.r_ohm", [0.0, 0.2, 0.4], False),  # the supply sags; the heat comes from the measured current
-    ("motor.r25_ohm", [2.0, 2.5, 3.0], True),  # the same current heats a higher resistance more
+@pytest.mark.parametrize("effects, parameter, values, heats", [
+    (COLD, "supply_sag.r_ohm", [0.0, 0.2, 0.4], False),  # the supply sags; the heat comes from the measured current
+    (COLD, "motor.r25_ohm", [2.0, 2.5, 3.0], True),  # the same current heats a higher resistance more
+    # copper's R(T_w) feeds each candidate's own winding temperature back into its heat (the fixed-point passes)
+    ("-kt_derating", "copper_tempco.alpha_per_k", [0.0, 0.004, 0.008], True),
 ])  # fmt: skip
-def test_each_candidates_temperature_is_what_it_predicts_alone(parameter, values, heats):
+def test_each_candidates_temperature_is_what_it_predicts_alone(effects, parameter, values, heats):
     measured = inputs(duty=0.5, current=0.25, temperature=30.0, dt=1.0)
     conditions = OperatingConditions(supply_v=5.0, ambient_c=25.0)
-    model = ServoModel("sts3215_c001", COLD)
+    model = ServoModel("sts3215_c001", effects)
     ParameterVector.from_names(model, [parameter]).set_batch(np.array(values)[:, None], layout="replay")
     batch = teacher_forced(measured, model, ["temperature"], conditions=conditions)["temperature"]
     for k, value in enumerate(values):
-        alone = ServoModel("sts3215_c001", COLD)
+        alone = ServoModel("sts3215_c001", effects)
         ParameterVector.from_names(alone, [parameter]).set([value])
         np.testing.assert_array_equal(batch[k], teacher_forced(measured, alone, ["temperature"], conditions=conditions)["temperature"])
     assert (np.ptp(batch[:, -1], axis=0) > 0.1).all() == heats
+
+
+def test_an_episodes_prediction_does_not_depend_on_the_other_episodes_of_the_log():
+    # two episodes of different heat: each one's thermal replay starts from its own first reading
+    first, second = inputs(current=0.25, temperature=30.0, dt=1.0), inputs(duty=0.3, current=0.1, temperature=40.0, dt=1.0)
+    second = replace(second, time_s=second.time_s + ROWS, episode=np.ones(ROWS, dtype=int))
+    both = ReplayInputs(**{f: np.concatenate([getattr(first, f), getattr(second, f)]) for f in ReplayInputs.__dataclass_fields__})
+    model = ServoModel("sts3215_c001")
+    conditions = OperatingConditions(supply_v=5.0, ambient_c=25.0)
+    together = teacher_forced(both, model, conditions=conditions)
+    alone = teacher_forced(second, model, conditions=conditions)
+    for channel in ("current", "voltage", "temperature"):
+        np.testing.assert_array_equal(together[channel][ROWS:], alone[channel])
 
 
 @pytest.fixture(scope="module")
