@@ -104,3 +104,38 @@ def test_a_stretch_predicts_the_same_whatever_it_is_replayed_with_given_its_seed
         np.testing.assert_array_equal(alone[channel], batched[channel][401:], err_msg=channel)
     with pytest.raises(ValueError, match="one seed per segment"):
         free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]))
+
+
+# Each effect with a parameter value at which it does nothing: (the model without it, the model with it on at that value).
+NEUTRAL = {
+    "supply_sag": ("-supply_sag", "supply_sag:r_ohm=0"),
+    "copper_tempco": ("-copper_tempco", "copper_tempco:alpha_per_k=0"),
+    "kt_derating": ("-kt_derating", "kt_derating:beta_per_k=0"),
+    "ambient_drift": ("", "+ambient_drift,ambient_drift:rate_k_per_h=0"),
+    "latency": ("", "+latency,latency:delay_s=0"),
+    "controller_gain": ("", "+controller_gain,controller_gain:p_scale=1"),
+    "coulomb_friction": ("-coulomb_friction", "coulomb_friction:base_nm=0"),
+    "viscous_friction": ("-viscous_friction", "viscous_friction:b_nm_s_per_rad=0"),
+    "thermal_friction": ("", "+thermal_friction,thermal_friction:beta_per_k=0"),
+    "backlash": ("", "+backlash,backlash:gap_deg=0"),
+    "payload": ("", "+payload,payload:mass_kg=0"),
+    "sensor_bias": ("", "+sensor_bias"),  # every offset 0 by default
+    "gear_efficiency": ("-gear_efficiency", "gear_efficiency:motor_coeff=0,gear_efficiency:external_coeff=0"),
+}
+
+
+@pytest.fixture(scope="module")
+def neutral_replays(own_log):
+    """Free runs of the log's first 2 s, by effects spec (each spec replayed once)."""
+    head = replace(own_log, frame=own_log.frame.iloc[:60])
+    return {spec: free_running(head, servo_model=ServoModel("sts3215_c001", spec), segment_s=1e9)
+            for spec in sorted({spec for pair in NEUTRAL.values() for spec in pair})}  # fmt: skip
+
+
+@pytest.mark.parametrize("effect", sorted(NEUTRAL))
+def test_an_effect_on_at_its_neutral_value_replays_bit_for_bit_as_the_effect_off(neutral_replays, effect):
+    # what a batch of models with different effect sets would rest on: each effect on, at its neutral value where a
+    # model has it off (the compiled step then takes other branches, so equality is not automatic)
+    off, neutral = (neutral_replays[spec] for spec in NEUTRAL[effect])
+    for channel in off.channels:
+        np.testing.assert_array_equal(neutral[channel], off[channel], err_msg=channel)
