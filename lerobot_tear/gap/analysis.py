@@ -715,14 +715,11 @@ class Analysis:
             current = self._static_prediction(self.model) if static else self._teacher_forced(self.model)
             return evaluate, residual_of(current, rows)[0], channels, rows_of()
 
-        def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None,
-                            tf_rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-            """The residual vectors [K, n] and the log row of each entry [n] (`tf_rows`: the log rows `tf` predicts,
-            default all)."""
+        def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
+            """The residual vectors [K, n] and the log row of each entry [n]."""
             parts, row_parts = [], []
             keep = run.scored
             rows = run.rows[keep]
-            at = rows if tf_rows is None else np.searchsorted(tf_rows, rows)
             for channel in channels:
                 c = SCORED_CHANNELS.index(channel)
                 measured = data.channel(channel)[rows]
@@ -730,7 +727,7 @@ class Analysis:
                 if channel == "temperature":
                     if tf is None:
                         continue
-                    predicted = tf["temperature"][:, at]
+                    predicted = tf["temperature"][:, rows]
                 else:
                     predicted = run.channels[channel][:, keep]
                 r = ((predicted - measured[None]) / sigma[None, None, :, c]).transpose(0, 2, 1)
@@ -741,17 +738,12 @@ class Analysis:
             return np.concatenate(parts, axis=1), np.concatenate(row_parts)
 
         thermal = "temperature" in channels
-        # the thermal channel of the blocks' episodes only (each episode's thermal replay is its own)
-        episodes = sorted({b.episode for b in blocks})
-        tf_rows = self.replayer.episode_rows(episodes)
 
         def evaluate(z: np.ndarray) -> np.ndarray:
             values = vector.from_optimizer(z) if len(vector) else None
             run = self.replayer.free_run(model, blocks, vector, values) if len(vector) else self.replayer.free_run(model, blocks)
-            tf = None
-            if thermal:
-                tf = self.replayer.teacher_forced(model, *((vector, values) if len(vector) else ()), episodes=episodes)
-            r = residual_of_run(run, tf, tf_rows)[0]
+            tf = (self.replayer.teacher_forced(model, vector, values) if len(vector) else self.replayer.teacher_forced(model)) if thermal else None
+            r = residual_of_run(run, tf)[0]
             return np.where(np.isfinite(r).all(axis=1, keepdims=True), r, np.nan)
 
         base, rows = residual_of_run(self._free_run(self.model, blocks), self._teacher_forced(self.model) if thermal else None)
