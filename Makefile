@@ -5,7 +5,7 @@
 demo:
 	@scripts/in_venv.sh lerobot-tear demo
 
-## Run the whole test suite: two pytest-xdist workers, then the `realtime` tests alone (tests/conftest.py says why).
+## Run the whole test suite: two pytest-xdist workers, then the `realtime` tests alone (tests/conftest.py says how and why).
 test:
-	@scripts/in_venv.sh python -m pytest -n 2 --dist=loadfile -m "not realtime"; parallel=$$?; \
+	@scripts/in_venv.sh python -m pytest -n 2 --dist=loadgroup --no-loadscope-reorder -m "not realtime"; parallel=$$?; \
 	  scripts/in_venv.sh python -m pytest -m realtime && exit $$parallel

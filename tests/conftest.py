@@ -17,8 +17,11 @@
   first (measured 3-10x slower under load), and a fixed thread count also fixes the order of floating-point
   reductions behind the exact numbers some tests document.
 
-`make test` runs the suite on two pytest-xdist workers, each test file whole on one worker (`--dist=loadfile`,
-so a module fixture is built once), then the `realtime` tests alone: those whose bus emulator must answer in
+`make test` runs the suite on two pytest-xdist workers, each test file whole on one worker (`--dist=loadgroup`
+with every file its own group, here, so a module fixture is built once), except the files marked `spread`, whose
+long cases each record or reuse their own session and so are dealt to the workers one test at a time; the slow
+tests start first (`--no-loadscope-reorder` keeps that order: xdist would otherwise start the files with the most
+tests), so that no long file is left to one worker at the end. Then the `realtime` tests run alone: those whose bus emulator must answer in
 real time. They are every test that needs `patient_bus_client` (marked here) and those that run the emulator
 inside a LeRobot console script (`lerobot-record`, `lerobot-rollout`; marked where they are), where no fixture
 can widen the reply window. With the second core busy with another worker the emulator missed LeRobot's
@@ -42,10 +45,14 @@ from lerobot_tear.paths import CALIBRATION
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Mark `realtime` every test that needs the emulated bus to answer within LeRobot's reply window."""
+    """Mark `realtime` every test that needs the emulated bus to answer within LeRobot's reply window; keep each
+    file on one xdist worker unless it is marked `spread`; run the `slow` tests first."""
     for item in items:
         if "patient_bus_client" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.realtime)
+        if item.get_closest_marker("spread") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture(scope="module", autouse=True)

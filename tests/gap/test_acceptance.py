@@ -34,7 +34,7 @@ from lerobot_tear.telemetry.log import TelemetryLog, read_telemetry_log
 
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.spread]
 
 ANALYSIS = ("--supply_v=5", "--ambient_c=25", "--max_terms=2", "--bootstrap=100", "--progress=false")
 PERIOD_S = 1 / 30

@@ -26,7 +26,7 @@ from lerobot_tear.servo.effects import EffectSet
 from cli.test_cli import restore_logging  # noqa: F401  (main() configures logging)
 from gap.conftest import _recorder
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.spread]
 
 HOLD = ("sim-record", "--scenario.type=hold", "--scenario.payload_kg=0.8", "--variant=sts3215_c018", "--supply_v=12",
         "--fps=5", "--duration=1200", "--seed=3")  # fmt: skip
