@@ -125,6 +125,16 @@ def moving_direction(data: GapData) -> np.ndarray:
     return np.where(np.abs(v) > HOLD_SPEED_DEG_S, np.sign(v), 0.0)
 
 
+def loaded_motion(data: GapData) -> np.ndarray:
+    """|duty| where the joint moves: the torque its gears transmit in motion (a hold's is set by the friction band)."""
+    return np.where(np.abs(data.channel("vel")) > HOLD_SPEED_DEG_S, np.abs(data.channel("load")), 0.0)
+
+
+def friction_power(data: GapData) -> np.ndarray:
+    """|duty × velocity| low-passed over 10 min: the work the gears turn into heat, on the case's time scale."""
+    return _smoothed(np.abs(data.channel("load") * data.channel("vel")), data, 600.0)
+
+
 def velocity_times_warming(data: GapData) -> np.ndarray:
     return data.channel("vel") * (data.channel("temperature") - 25.0)
 
@@ -227,6 +237,11 @@ PROFILES: dict[str, EffectProfile] = {
                                       requires=("vel",)),
     "thermal_friction": EffectProfile(velocity_times_warming, "velocity × (T − 25 °C) [deg·K/s]",
                                       requires=("vel", "temperature")),
+    "gear_efficiency": EffectProfile(loaded_motion, "|duty| in motion", aliases=("coulomb_friction",),
+                                     separating_regime="motion under a large duty (mesh friction grows with the torque "
+                                                       "transmitted) against motion under a small one"),
+    "friction_heat": EffectProfile(friction_power, "|duty × velocity| low-passed over 10 min [deg/s]",
+                                   requires=("vel", "temperature")),
     "backlash": EffectProfile(load_reversals, "rows around a load reversal (sign change of duty)", per_joint=True),
     "dead_zone": EffectProfile(holding, "holds (joint at rest, goal still)"),
     "latency": EffectProfile(goal_speed, "goal speed [deg/s]", aliases=("controller_gain",),
@@ -245,7 +260,7 @@ PROFILES: dict[str, EffectProfile] = {
                                  parameter_channels={"position_deg": ("pos",), "current_a": ("current",),
                                                      "voltage_v": ("voltage",), "temperature_c": ("temperature",)}),
 }
-"""The library's effects (`LIBRARY_ORDER`); other registered effects get `EffectProfile()` (a generic screen)."""
+"""Every effect of the library (`LIBRARY_ORDER`); a user's own registered effects get `EffectProfile()` (a generic screen)."""
 
 
 def register_profile(name: str, profile: EffectProfile) -> None:

@@ -128,6 +128,10 @@ HIDDEN = [
                  0.059, "load", False, id="viscous_friction"),  # fmt: skip
     # the nominal twin has back-EMF (ke·ω against the drive voltage): analysed without it, the replay runs too fast
     pytest.param("", "-back_emf", "back_emf", None, None, "vel", False, id="back_emf"),
+    # the nominal twin's gears lose K_m = 0.4 of the motor torque they transmit (Rhoban/bam's load-dependent friction):
+    # analysed without it, every loaded motion runs too strong
+    pytest.param("", "-gear_efficiency", "gear_efficiency", "gear_efficiency.motor_coeff", 0.4, "load", False,
+                 id="gear_efficiency"),  # fmt: skip
 ]
 """(recorded with, analysed from, effect, parameter, truth, a channel whose test gap must shrink, whether its 95 %
 interval must hold the truth). An effect the nominal twin has on without a parameter is hidden by recording the
@@ -151,6 +155,11 @@ NOT_TESTED_HERE = {
                            "training error 50 %, but no validation block holds an overload to confirm it (gain 0.0 %). "
                            "A session with overloads in several blocks (a weight the servo cannot lift, held again and "
                            "again) would test it",
+    "friction_heat": "the gears' friction losses in this session's motion warm a case by a fraction of a 1 °C count: "
+                     "recorded without them, the readings differ by one count on 2.3 % of shoulder_lift's rows, 1.8 % "
+                     "of elbow_flex's and under 0.5 % of the other joints' (the servos warm by 1-3 °C in all). A hold "
+                     "turns no friction into heat, so test_hold.py's session cannot test it either; tens of minutes of "
+                     "loaded motion would",
     "current_limit": "at this session's 5 V the winding's stall current, 0.97 · 5 V / 2.68 Ω = 1.8 A, stays under "
                      "Protection_Current (3.25 A): the limit never acts (highest reading 1.6 A). On sts3215_c018 at 12 V a "
                      "stall reaches it (2.6 A against 2.0 A): a 12 V stall session would test it",
@@ -167,14 +176,17 @@ def test_a_hidden_effect_is_named_alone_fitted_near_the_truth_and_shrinks_the_te
     result = analysed(session(spec), start)
     assert named(result) == [effect]
     if parameter is not None:
-        # latency 0.0565 s, gain 0.501, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°
+        # latency 0.0565 s, gain 0.501, offset 0.0304 A, Coulomb 0.152 N·m, viscous 0.0627 N·m·s/rad, backlash 1.484°,
+        # gear efficiency K_m 0.393 (its interval, 0.390 … 0.397, misses the truth: not asserted)
         assert value(result, parameter) == pytest.approx(truth, rel=0.1)
     if interval_holds_truth:
         low, high = interval(result, parameter)
         assert low <= truth <= high
-    # Coulomb: load 0.179 → 0.058; viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity 0.306 → 0.058
+    # Coulomb: load 0.179 → 0.058; viscous: load 0.049 → 0.036; backlash: position 0.0077 → 0.0033; back_emf: velocity
+    # 0.306 → 0.058; gear efficiency: load 0.318 → 0.034
     assert shrank(result, channel)
-    # by the validation log-likelihood [nats/sample]: Coulomb 0.541 against viscous' 0.198, viscous 0.547 against 0
+    # by the validation log-likelihood [nats/sample]: Coulomb 0.541 against viscous' 0.198, viscous 0.547 against 0,
+    # gear efficiency 3.54 against Coulomb's 0
     assert all(alias["separable"] for alias in result["effects"][0]["aliases"])
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable
 import pytest
 
 from lerobot_tear.gap.candidates import PROFILES
+from lerobot_tear.servo.effects import LIBRARY_ORDER
 
 from gap import test_acceptance, test_hidden_effect, test_hold, test_statics
 
@@ -44,7 +45,11 @@ NOT_TESTED = {
 """Per session, the effects it does not test, with the reason."""
 
 
-@pytest.mark.parametrize("effect", sorted(PROFILES))
+def test_every_effect_of_the_library_has_a_profile():
+    assert set(LIBRARY_ORDER) <= set(PROFILES), f"no profile: {sorted(set(LIBRARY_ORDER) - set(PROFILES))}"
+
+
+@pytest.mark.parametrize("effect", LIBRARY_ORDER)
 def test_every_effect_is_named_by_exactly_one_acceptance_case_or_a_session_says_why_not(effect):
     homes = [name for name, effects in TESTED.items() if effect in effects]
     assert len(homes) <= 1, f"{effect} is tested by {homes}: one case is its acceptance"
@@ -54,7 +59,7 @@ def test_every_effect_is_named_by_exactly_one_acceptance_case_or_a_session_says_
 
 def test_the_lists_name_only_effects_of_the_library():
     listed = set().union(*TESTED.values(), *(set(reasons) for reasons in NOT_TESTED.values()))
-    assert listed <= set(PROFILES), f"not in the library: {sorted(listed - set(PROFILES))}"
+    assert listed <= set(LIBRARY_ORDER), f"not in the library: {sorted(listed - set(LIBRARY_ORDER))}"
 
 
 @pytest.mark.parametrize(("tested", "not_tested"), [("test_acceptance.py HIDDEN", "test_acceptance.py NOT_TESTED_HERE"),
