@@ -312,7 +312,8 @@ class Analysis:
         accepted, screens, validations = self._select(candidate_list, noise)
         not_testable |= self.failed
         self._step("test gap")
-        gap, test_predictions = self._test_gap(any(a.candidate.engine == STATIC_ENGINE for a in accepted))
+        gap, test_predictions = self._test_gap(any(a.candidate.engine == STATIC_ENGINE for a in accepted),
+                                               any(_forced_channels(a.candidate) for a in accepted))  # fmt: skip
         unexplained = self._unexplained(noise, accepted)
         self._steps.close()
         cost = {"free_running_env_seconds": round(self.replayer.env_seconds, 1),
@@ -373,8 +374,11 @@ class Analysis:
             self._tf[key] = self.replayer.teacher_forced(model)
         return self._tf[key]
 
-    def _scores(self, model: ServoModel, blocks: list[Block]) -> Scores:
-        return score(self.data, blocks, self._free_run(model, blocks), self._teacher_forced(model))
+    def _scores(self, model: ServoModel, blocks: list[Block], forced: tuple[str, ...] = ()) -> Scores:
+        """`model`'s scores over `blocks`: free-running, except temperature and the `forced` channels, which are
+        teacher-forced (`TF_CHANNELS` for an effect screened teacher-forced, see `_forced_channels`)."""
+        run, tf = self._free_run(model, blocks), self._teacher_forced(model)
+        return score(self.data, blocks, run, tf, forced=forced)
 
     @property
     def hold_balance(self) -> HoldBalance:
@@ -470,15 +474,18 @@ class Analysis:
                 "blocks": len(blocks)}  # fmt: skip
 
     # --- 5. diagnostics ------------------------------------------------------------------------------------------
-    def _residuals(self, model: ServoModel, blocks: list[Block]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _residuals(self, model: ServoModel, blocks: list[Block],
+                   forced: tuple[str, ...] = ()) -> tuple[np.ndarray, dict[str, np.ndarray]]:  # fmt: skip
+        """Free-running residuals [rows, joints] per channel (temperature and the `forced` ones teacher-forced)."""
         run = self._free_run(model, blocks)
         tf = self._teacher_forced(model)
         rows = run.rows
         out = {}
         for channel in CHANNELS:
             measured = self.data.channel(channel)[rows]
-            predicted = run.channels[channel][0] if channel in run.channels else tf[channel][0][rows]
-            ok = self.data.scored[channel][rows] & (run.scored[:, None] | (channel == "temperature"))
+            from_tf = channel == "temperature" or channel in forced or channel not in run.channels
+            predicted = tf[channel][0][rows] if from_tf else run.channels[channel][0]
+            ok = self.data.scored[channel][rows] & (run.scored[:, None] | from_tf)
             out[channel] = np.where(ok, predicted - measured, np.nan)
         return rows, out
 
@@ -542,8 +549,10 @@ class Analysis:
         return keep, not_testable
 
     # --- 7. selection --------------------------------------------------------------------------------------------
-    def _sigma(self, model: ServoModel) -> np.ndarray:
-        """[joints, channels] residual scale of `model` on the training blocks (the likelihood's σ)."""
+    def _sigma(self, model: ServoModel, forced: tuple[str, ...] = ()) -> np.ndarray:
+        """[joints, channels] residual scale of `model` on the training blocks (the likelihood's σ): free-running,
+        except temperature and the `forced` channels, whose scale is the teacher-forced residual's over every
+        training block (a candidate is weighed by the error of the prediction it is fitted and scored on)."""
         scores = self._scores(model, self.fit_blocks)
         tf_scores = score(self.data, self.split.blocks_of("train"), teacher_forced=self._teacher_forced(model),
                           channels=TF_CHANNELS)  # fmt: skip
@@ -552,7 +561,7 @@ class Analysis:
             if channel == "status":
                 sigma[:, c] = 1.0
                 continue
-            source = tf_scores if channel == "temperature" else scores
+            source = tf_scores if channel == "temperature" or channel in forced else scores
             sq, n = source.sq[0, ..., c].sum(axis=0), source.n[..., c].sum(axis=0)
             with np.errstate(invalid="ignore", divide="ignore"):
                 rms = np.sqrt(sq / n)
@@ -567,7 +576,11 @@ class Analysis:
         pending = list(candidates)
         previous: dict[Candidate, Screen] = {}
         for round_ in range(1, settings.max_terms + 1):
-            sigma = self._sigma(self.model)
+            by_engine = {(): self._sigma(self.model), TF_CHANNELS: self._sigma(self.model, TF_CHANNELS)}
+
+            def sigma_of(candidate: Candidate) -> np.ndarray:
+                return by_engine[_forced_channels(candidate)]
+
             round_screens = []
             for candidate in tqdm(pending, desc=f"round {round_}: screening", unit="candidate",
                                   disable=not self.progress, leave=False):  # fmt: skip
@@ -576,7 +589,7 @@ class Analysis:
                     # a free-running screen that showed nothing before is not repeated (the cheap teacher-forced ones are)
                     round_screens.append(replace(earlier, engine_note="not rescreened: no gain in the previous round"))
                     continue
-                screen = self._guarded(candidate, lambda: self._screen(candidate, sigma))
+                screen = self._guarded(candidate, lambda: self._screen(candidate, sigma_of(candidate)))
                 if screen is not None and not self._finite(screen):
                     self.failed[candidate.label] = ("every parameter value tried gave non-finite predictions (NaN or "
                                                     "infinite) on this data: check its hooks' return values")  # fmt: skip
@@ -592,14 +605,14 @@ class Analysis:
                 floor = max(settings.screen_gain, SHORTLIST_SHARE * ranked[0].train_gain)
                 ranked = [s for s in ranked if s.train_gain >= floor]
             shortlist = ranked[: settings.shortlist]
-            refits = [self._guarded(s.candidate, lambda: self._refit(s, sigma)) for s in shortlist]
+            refits = [self._guarded(s.candidate, lambda: self._refit(s, sigma_of(s.candidate))) for s in shortlist]
             # every shortlisted model's validation replay at once (side by side with --workers of 2 or more)
             self._prefetch([(r[0], self.val_blocks) for s, r in zip(shortlist, refits)
                             if r is not None and s.candidate.engine != STATIC_ENGINE])  # fmt: skip
             results = []
             for screen, refit in tqdm(list(zip(shortlist, refits)), desc=f"round {round_}: validating", unit="candidate",
                                       disable=not self.progress, leave=False):  # fmt: skip
-                validation = None if refit is None else self._guarded(screen.candidate, lambda: self._validate(screen, sigma, refit))
+                validation = None if refit is None else self._guarded(screen.candidate, lambda: self._validate(screen, sigma_of(screen.candidate), refit))
                 if validation is None:
                     continue
                 validations.append((round_, screen.candidate, validation))
@@ -615,7 +628,7 @@ class Analysis:
             # yet the offset's 38 % beat the sag's mean 30 %)
             screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
             candidate = screen.candidate
-            aliases = self._aliases(candidate, round_screens, results, sigma, round_, validations)
+            aliases = self._aliases(candidate, round_screens, results, sigma_of, round_, validations)
             self.model = validation.model
             entry = Accepted(candidate, validation, round_, self._parameters(candidate, validation), None, aliases)
             entry.derived = self._derived(candidate)
@@ -849,6 +862,12 @@ class Analysis:
             before = self._static_scores(self.model, self.val_blocks, reach=model)
             after = self._static_scores(model, self.val_blocks)
             channels = [c for c in self._fit_channels(candidate, STATIC_ENGINE) if after.has(c)]
+        elif forced := _forced_channels(candidate):
+            # scored on the prediction it was fitted on: a hold's free run rests elsewhere in the gears' friction
+            # band than the data (the model that made a 20 min hold replays its held current 0.058 A high), so an
+            # electrical effect's change of current per duty shows only teacher-forced (see docs/gap.md)
+            before, after = self._scores(self.model, self.val_blocks, forced), self._scores(model, self.val_blocks, forced)
+            channels = [c for c in self._fit_channels(candidate, candidate.engine) if after.has(c)]
         else:
             before, after = self._scores(self.model, self.val_blocks), self._scores(model, self.val_blocks)
             channels = [c for c in candidate.fitted_channels() if c not in self.excluded_channels and after.has(c)]
@@ -867,7 +886,7 @@ class Analysis:
         # real load sweep a controller gain at its bound cut the load error and multiplied the position's by 40
         worse += [c for c in nrmse_after if c not in gains and c != "status" and nrmse_before.get(c)
                   and nrmse_after[c] > (1 + UNCLAIMED_WORSENING) * nrmse_before[c]]  # fmt: skip
-        change = self._change_in_counts(self.model, model, channels, static)
+        change = self._change_in_counts(self.model, model, channels, static, _forced_channels(candidate))
         resolved = bool(change) and max(change.values()) >= MIN_CHANGE_COUNTS
         passed = gain >= self.settings.margin and ll_gain > 0 and not worse and resolved
         if passed:
@@ -886,25 +905,26 @@ class Analysis:
         return Validation(fitted, model, np.asarray(values), np.asarray(intervals), float(gain), float(ll_gain), gains,
                           nrmse_before, nrmse_after, bool(passed), reason)  # fmt: skip
 
-    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str],
-                          static: bool = False) -> dict[str, float]:  # fmt: skip
+    def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str], static: bool = False,
+                          forced: tuple[str, ...] = ()) -> dict[str, float]:  # fmt: skip
         """RMS change of the validation predictions from `before` to `after` per channel, in register counts (of the
-        static torque balance on held rows with `static`)."""
+        static torque balance on held rows with `static`, teacher-forced in the `forced` channels)."""
         if static:
             rows = np.concatenate([b.rows for b in self.val_blocks])
             rows = rows[self.hold_balance.reachable(after)[rows]]
             old = {c: v[0][rows] for c, v in self._static_prediction(before).items()}
             new = {c: v[0][rows] for c, v in self._static_prediction(after).items()}
         else:
-            _, old = self._residuals(before, self.val_blocks)
-            _, new = self._residuals(after, self.val_blocks)
+            _, old = self._residuals(before, self.val_blocks, forced)
+            _, new = self._residuals(after, self.val_blocks, forced)
         out = {}
         for channel in (c for c in channels if c in CHANNELS):
             difference = (new[channel] - old[channel])[np.isfinite(new[channel]) & np.isfinite(old[channel])]
             out[channel] = float(np.sqrt(np.mean(difference**2)) / LSB[channel]) if difference.size else 0.0
         return out
 
-    def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma, round_, validations) -> list[dict]:
+    def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma_of: Callable[[Candidate], np.ndarray],
+                 round_, validations) -> list[dict]:  # fmt: skip
         """For each near-alias of the accepted effect: did the validation data tell them apart?"""
         profile = profile_of(chosen.effect)
         out = []
@@ -921,7 +941,7 @@ class Analysis:
                 continue
             validation = validated.get(screen.candidate)
             if validation is None and screen.fit is not None and screen.train_gain > 0:
-                validation = self._validate(screen, sigma)
+                validation = self._validate(screen, sigma_of(screen.candidate))
                 validations.append((round_, screen.candidate, validation))
             out.append(_alias_entry(chosen, alias, chosen_validation, validation, screen.train_gain,
                                     regime or profile_of(alias).separating_regime))  # fmt: skip
@@ -967,8 +987,9 @@ class Analysis:
         return derived
 
     # --- 8. test gap ---------------------------------------------------------------------------------------------
-    def _test_gap(self, static: bool = False) -> tuple[dict, dict]:
-        """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance)."""
+    def _test_gap(self, static: bool = False, forced: bool = False) -> tuple[dict, dict]:
+        """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance;
+        with `forced`, the teacher-forced current, voltage and temperature an electrical effect was accepted on)."""
         blocks = self.test_blocks
         data, replayer = self.original
         if replayer is self.replayer:  # the data were not realigned: both models replay the same test data
@@ -992,6 +1013,14 @@ class Analysis:
                 "description": "load and current of the held test rows from the static torque balance at the measured "
                                "pose (the free-running replay of a hold does not see a held weight)",
                 **_gap_table(static_before, static_after, STATIC_CHANNELS, draws),
+            }  # fmt: skip
+        if forced:
+            out["teacher_forced"] = {
+                "description": "current, voltage and temperature of the test rows predicted from the measured duty, "
+                               "speed and currents (the prediction a teacher-forced effect was fitted and validated on)",
+                **_gap_table(score(data, blocks, teacher_forced=start_tf, channels=TF_CHANNELS),
+                             score(self.data, blocks, teacher_forced=self._teacher_forced(self.model), channels=TF_CHANNELS),
+                             TF_CHANNELS, draws),
             }  # fmt: skip
         return out, {"blocks": blocks, "before_data": data, "before_run": start_run, "before_tf": start_tf,
                      "after_run": self._free_run(self.model, blocks), "after_tf": self._teacher_forced(self.model)}
@@ -1095,6 +1124,11 @@ def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, v
         if separable else (f"{chosen.label} and {alias} explain the validation data about as well ({scores}): "
                            f"not separable on this data; record {regime} to tell them apart"),
     }  # fmt: skip
+
+
+def _forced_channels(candidate: Candidate) -> tuple[str, ...]:
+    """The channels `candidate` is weighed and validated on teacher-forced: `TF_CHANNELS` if it is screened so."""
+    return TF_CHANNELS if candidate.engine == "teacher_forced" else ()
 
 
 def _gap_table(before: Scores, after: Scores, channels: tuple[str, ...], draws: list[np.ndarray]) -> dict:

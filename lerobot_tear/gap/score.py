@@ -115,9 +115,11 @@ def score(
     teacher_forced: dict[str, np.ndarray] | None = None,
     *,
     channels: tuple[str, ...] = SCORED_CHANNELS,
+    forced: tuple[str, ...] = (),
 ) -> Scores:
     """Residual sums over `blocks`: free-running channels from `free_run` (run over exactly these blocks),
-    temperature (and, without a free run, current and voltage) from `teacher_forced` predictions of every row."""
+    temperature (and, without a free run, current and voltage) from `teacher_forced` predictions of every row,
+    and so are the `forced` channels even where the free run has them."""
     k = _k(free_run, teacher_forced)
     n_blocks, n_joints = len(blocks), len(data.joints)
     shape = (k, n_blocks, n_joints, len(SCORED_CHANNELS))
@@ -125,7 +127,7 @@ def score(
     n = np.zeros(shape[1:])
     for channel in channels:
         c = SCORED_CHANNELS.index(channel)
-        source = _source(channel, blocks, free_run, teacher_forced)
+        source = _source(channel, blocks, None if channel in forced else free_run, teacher_forced)
         if source is None:
             continue
         rows, block, prediction = source
