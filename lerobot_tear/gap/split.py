@@ -2,10 +2,13 @@
 until the gap is measured once at the end.
 
 With five or more episodes the blocks are whole episodes; otherwise each episode's measured stretches are cut
-into time blocks of `block_s`. Time blocks are grouped by the regime they show (a protection acting,
-fast motion, a loaded hold, motion, rest) and each group is dealt in time order by the repeating pattern
-train, validation, test, train, train (60 / 20 / 20 %), so every split samples every regime the session
-has at least three blocks of — its steps, holds, a rare stall — rather than one split getting all of one. A block is also the unit of
+into time blocks of `block_s`. Time blocks are grouped by the regime they show (an overload, another
+protection acting, fast motion, a loaded hold, motion, rest) and each group is dealt in time order by the
+repeating pattern train, validation, test, train, train (60 / 20 / 20 %), so every split samples every regime
+the session has at least three blocks of — its steps, holds, a rare stall — rather than one split getting all
+of one. An overload (the firmware cutting a stall) is a regime of its own, apart from the other protections:
+a session's current limiting in its steps outnumbers its stalls, and dealt together they can leave validation
+without a single overload (a 212 s identification session dealt its three stalls to train, test and test). A block is also the unit of
 free-running replay (it restarts from the measured state at its first row) and of the bootstrap.
 """
 
@@ -16,11 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_tear.gap.data import GapData, GapInputError
+from lerobot_tear.servo.control_table import StatusBit
 
 SPLITS = ("train", "val", "test")
 PATTERN = ("train", "val", "test", "train", "train")
 """How the blocks of one regime (or the episodes) are dealt to the splits, in time order."""
-REGIMES = ("protection", "fast motion", "loaded hold", "motion", "rest")
+REGIMES = ("overload", "protection", "fast motion", "loaded hold", "motion", "rest")
 MIN_EPISODES_FOR_EPISODE_SPLIT = 5
 MIN_BLOCK_ROWS = 8
 """A measured stretch shorter than this is too short to free-run and score; its rows join no block."""
@@ -123,11 +127,13 @@ def _quiet_row(data: GapData, row: int, reach: int) -> int:
 
 
 def regime_of(data: GapData, start: int, stop: int) -> str:
-    """The rarest regime a block shows, from its measured channels: a protection acting (Status bits, duty at
-    85 %), fast motion (> 90 deg/s), a loaded hold (a joint at rest holding > 10 % duty for half the block),
-    motion, or rest."""
+    """The rarest regime a block shows, from its measured channels: an overload (Status' overload bit), another
+    protection acting (other Status bits, duty at 85 %), fast motion (> 90 deg/s), a loaded hold (a joint at rest
+    holding > 10 % duty for half the block), motion, or rest."""
     rows = slice(start, stop)
     load, vel, status = data.channel("load")[rows], data.channel("vel")[rows], data.channel("status")[rows]
+    if (np.nan_to_num(status).astype(np.int64) & StatusBit.OVERLOAD).any():
+        return "overload"
     if (status != 0).any() or (np.abs(load) >= 0.85).any():
         return "protection"
     if (np.abs(vel) > 90.0).any():

@@ -150,7 +150,7 @@ NOT_TESTED_HERE = {
                            "which the split deals to training: analysed without the protection, its screen cut the "
                            "training error 50 %, but no validation block holds an overload to confirm it (gain 0.0 %). "
                            "A session with overloads in several blocks (a weight the servo cannot lift, held again and "
-                           "again) would test it",
+                           "again) would test it (`test_stall.py` names it on a 212 s session with three stalls)",
     "current_limit": "at this session's 5 V the winding's stall current, 0.97 · 5 V / 2.68 Ω = 1.8 A, stays under "
                      "Protection_Current (3.25 A): the limit never acts (highest reading 1.6 A). On sts3215_c018 at 12 V a "
                      "stall reaches it (2.6 A against 2.0 A): a 12 V stall session would test it",

@@ -2,8 +2,9 @@
 exactly one acceptance case, or listed by a session that does not test it with the physical reason why.
 
 The acceptance files and their lists: `test_acceptance.py` (the 75 s identification session: `HIDDEN`,
-`NOT_TESTED_HERE`), `test_hold.py` (the 20 min loaded hold: `THERMAL`, `NOT_RUN_HERE`), `test_hidden_effect.py`
-(the supply sag) and `test_statics.py` (the payload from a hold's static balance). This checks the lists only: it
+`NOT_TESTED_HERE`), `test_hold.py` (the 20 min loaded hold: `THERMAL`, `NOT_RUN_HERE`), `test_stall.py` (a 212 s
+session with three stalls: `STALLED`), `test_hidden_effect.py` (the supply sag) and `test_statics.py` (the payload
+from a hold's static balance). This checks the lists only: it
 runs no analysis.
 """
 
@@ -15,7 +16,7 @@ import pytest
 
 from lerobot_tear.gap.candidates import PROFILES
 
-from gap import test_acceptance, test_hidden_effect, test_hold, test_statics
+from gap import test_acceptance, test_hidden_effect, test_hold, test_stall, test_statics
 
 
 def hidden_effects(test: Callable) -> set[str]:
@@ -33,6 +34,7 @@ TESTED = {
     "test_hold.py THERMAL": hidden_effects(
         test_hold.test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_the_truth
     ),
+    "test_stall.py STALLED": hidden_effects(test_stall.test_a_protection_missing_from_the_model_is_named_first_from_the_stalls),
     "test_hidden_effect.py": {test_hidden_effect.HIDDEN_EFFECT},
     "test_statics.py": {test_statics.HIDDEN_EFFECT},
 }
