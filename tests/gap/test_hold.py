@@ -77,44 +77,56 @@ def shrank(result: dict, channel: str) -> bool:
     return result["gap"]["after"][channel]["nrmse"] < 0.8 * result["gap"]["before"][channel]["nrmse"]
 
 
+NOMINAL = EffectSet()
+COPPER_OFF = f"{WEIGHT_KNOWN},-copper_tempco"
 THERMAL = [
     pytest.param("", f"{WEIGHT_KNOWN},thermal_rc:c_case_j_per_k=17", "thermal_rc", "thermal_rc.c_case_j_per_k",
-                 float(EffectSet()["thermal_rc"].parameters()["c_case_j_per_k"]), id="thermal_rc"),
+                 float(NOMINAL["thermal_rc"].parameters()["c_case_j_per_k"]), "temperature", id="thermal_rc"),
     pytest.param(DRIFTING_ROOM, WEIGHT_KNOWN, "ambient_drift", "ambient_drift.rate_k_per_h", DRIFT_K_PER_H,
-                 id="ambient_drift"),
+                 "temperature", id="ambient_drift"),
+    pytest.param("", COPPER_OFF, "copper_tempco", "copper_tempco.alpha_per_k",
+                 float(NOMINAL["copper_tempco"].parameters()["alpha_per_k"]), "current", id="copper_tempco"),
 ]  # fmt: skip
-"""(recorded with, starting model, effect, fitted parameter, truth): the truth is the nominal value the starting
-model changed, or the rate the drifting room was recorded with."""
+"""(recorded with, starting model, effect, fitted parameter, truth, channel whose test gap must shrink): the truth is
+the nominal value the starting model changed, or the rate the drifting room was recorded with."""
 
 
-@pytest.mark.parametrize(("recorded", "start", "effect", "qualified", "truth"), THERMAL)
+@pytest.mark.parametrize(("recorded", "start", "effect", "qualified", "truth", "channel"), THERMAL)
 def test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_the_truth(
-    analysed, recorded, start, effect, qualified, truth
+    analysed, recorded, start, effect, qualified, truth, channel
 ):
     result = analysed(recorded, start)
     assert named(result) == [effect]
-    # thermal_rc: 31.1 J/K against 33.9; ambient_drift: 10.37 K/h (95 % 10.25 … 10.49) against 10
+    # thermal_rc: 31.1 J/K against 33.9; ambient_drift: 10.37 K/h (95 % 10.25 … 10.49) against 10;
+    # copper_tempco: 0.00381 1/K (95 % 0.00377 … 0.00385) against 0.00393
     assert parameter(result, qualified) == pytest.approx(truth, rel=0.15)
-    assert shrank(result, "temperature")  # test NRMSE: thermal_rc 0.99 → 0.11; ambient_drift 0.169 → 0.091
+    # test NRMSE: thermal_rc temperature 0.99 → 0.11; ambient_drift temperature 0.169 → 0.091; copper_tempco
+    # free-running current 1.655 → 1.230 (teacher-forced 0.541 → 0.234)
+    assert shrank(result, channel)
+
+
+def test_copper_tempco_is_told_from_kt_derating_by_the_current_per_duty_of_a_warming_hold(analysed):
+    """The near-aliased pair: copper changes the current a held duty draws (teacher-forced: 0.0299 nats/sample on
+    validation), a derated torque constant does not (its free-running validation: 0.00065)."""
+    (copper,) = analysed("", COPPER_OFF)["effects"]
+    (kt,) = (a for a in copper["aliases"] if a["alias"] == "kt_derating")
+    assert kt["separable"]
+    assert kt["validation_log_likelihood_gain"] > 10 * kt["alias_validation_log_likelihood_gain"]
 
 
 NOT_RUN_HERE = {
     "payload": "named from a hold's static torque balance in test_statics.py (a 60 s hold of 0.5 kg); this session "
                "starts from a model that knows the weight",
-    "copper_tempco": "run with -copper_tempco (2026-12-18): not named. The teacher-forced screen fits alpha 0.00386 "
-                     "1/K against 0.00393 and cuts shoulder_lift's teacher-forced current error 4× (0.023 → 0.0056 A "
-                     "RMS), but its training gain is 0.3 % against the screen's 2 %. Our reading: the current's likelihood "
-                     "scale is the free-running replay's error, and a held joint rests anywhere in its gears' friction "
-                     "band, so the replay, restarted at the measured position, misses shoulder_lift's held current by "
-                     "a constant 0.07 A; weighed by that, the copper term is small beside the idle joints' noise. "
-                     "Its temperature, the other claimed channel, is set aside by the noise check from this start",
     "kt_derating": "run with -kt_derating: not named, free-running training gain 0 (1e-15). A hold's duty is set by "
                    "its position error in the gears' friction band, where the replay restarts, so a weaker torque "
                    "constant changes neither; it shows only in the hold's torque balance: at the end (67 °C) the "
                    "static balance without it gives shoulder_lift's held duty 0.241 and current 0.132 A against "
-                   "0.257 and 0.149 A with it (measured 0.266, 0.160 A), while copper_tempco off lowers the "
-                   "balance's duty to 0.213 and leaves the teacher-forced current 4× worse: the pair is separable "
-                   "there, but kt_derating is screened free-running, not by the static balance (the payload's engine)",
+                   "0.257 and 0.149 A with it (measured 0.266, 0.160 A). Fitted by that balance (2026-12-18, a grid "
+                   "over its bounds on the held rows) it comes out −0.00225 1/K from the load and −0.0020 from the "
+                   "current against −0.0012: the twin's hold rests 0.0072–0.0087 duty above the back-driven edge the "
+                   "balance assumes, at every temperature from 34 to 67 °C, as large as kt's own 0.0105 mean change, "
+                   "and a coefficient alone absorbs that offset. So it stays screened free-running; its pair with "
+                   "copper_tempco is separated on this session from copper's side (THERMAL's copper_tempco case)",
     "thermal_coupling": "run with -thermal_coupling: not named. The screen fits c_winding 2.6 J/K (truth 3) and "
                         "R_winding→case 3.0 K/W (truth 5), and cuts the validation temperature error 33 %, but the "
                         "winding node moves the predicted Present_Temperature by 0.44 °C RMS, under half its 1 °C "
@@ -125,11 +137,7 @@ NOT_RUN_HERE = {
                         "viscous_friction, so it needs the same motion cool and warm; a 212 s identification session "
                         "(three episodes) warms its servos by at most 5 °C, a 2 % change of friction at β −0.004 1/K",
     "overload_protection": "a hold at 0.8 kg needs at most 0.27 duty (shoulder_lift), under Overload_Torque's 80 %: "
-                           "the protection never acts here. Run once on the 212 s identification session (three "
-                           "stalls: wrist_flex in overload 3.9 s from 53, 120 and 187 s) with -overload_protection: "
-                           "training gain 76 %, but not named: its 10.6 s time blocks dealt the three stalls to "
-                           "train, test and test (the protection regime also holds the steps' current limiting), so "
-                           "the validation blocks never show an overload and switching it on changes nothing there",
+                           "the protection never acts here; test_stall.py names it from a 212 s session with three stalls",
 }
 """Effects this session does not test, with the reason."""
 
