@@ -97,7 +97,7 @@ def test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_th
 ):
     result = analysed(recorded, start)
     assert named(result) == [effect]
-    # thermal_rc: 31.1 J/K against 33.9; ambient_drift: 10.37 K/h (95 % 10.25 … 10.49) against 10;
+    # thermal_rc: 31.1 J/K against 33.9; ambient_drift: 10.37 K/h (95 % 9.66 … 11.07) against 10;
     # copper_tempco: 0.00381 1/K (95 % 0.00377 … 0.00385) against 0.00393
     assert parameter(result, qualified) == pytest.approx(truth, rel=0.15)
     # test NRMSE: thermal_rc temperature 0.99 → 0.11; ambient_drift temperature 0.169 → 0.091; copper_tempco
