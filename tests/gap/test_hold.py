@@ -125,7 +125,9 @@ NOT_RUN_HERE = {
                    "over its bounds on the held rows) it comes out −0.00225 1/K from the load and −0.0020 from the "
                    "current against −0.0012: the twin's hold rests 0.0072–0.0087 duty above the back-driven edge the "
                    "balance assumes, at every temperature from 34 to 67 °C, as large as kt's own 0.0105 mean change, "
-                   "and a coefficient alone absorbs that offset. So it stays screened free-running; its pair with "
+                   "and a coefficient alone absorbs that offset; with an offset per joint left free (hot against cool) it "
+                   "comes out −0.00143, still 19 % high, as the offset itself grows by 0.0015 duty as the servo warms. "
+                   "So it stays screened free-running; its pair with "
                    "copper_tempco is separated on this session from copper's side (THERMAL's copper_tempco case)",
     "thermal_coupling": "run with -thermal_coupling: not named. The screen fits c_winding 2.6 J/K (truth 3) and "
                         "R_winding→case 3.0 K/W (truth 5), and cuts the validation temperature error 33 %, but the "
