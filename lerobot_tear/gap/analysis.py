@@ -271,6 +271,8 @@ class Analysis:
         self.rng = np.random.default_rng(settings.seed)
         self.start_description = start_description
         self._free_runs: dict[tuple[str, Block], FreeRun] = {}
+        self._round_sigma: dict[tuple[str, ...], np.ndarray] = {}
+        """The selection round's likelihood σ, keyed by the channels taken teacher-forced (`_sigma_of`)."""
         self._tf: dict[str, dict[str, np.ndarray]] = {}
         self._excitation: dict[Candidate, float] = {}
         self._hold_balance: HoldBalance | None = None
@@ -576,11 +578,7 @@ class Analysis:
         pending = list(candidates)
         previous: dict[Candidate, Screen] = {}
         for round_ in range(1, settings.max_terms + 1):
-            by_engine = {(): self._sigma(self.model), TF_CHANNELS: self._sigma(self.model, TF_CHANNELS)}
-
-            def sigma_of(candidate: Candidate) -> np.ndarray:
-                return by_engine[_forced_channels(candidate)]
-
+            self._round_sigma = {(): self._sigma(self.model), TF_CHANNELS: self._sigma(self.model, TF_CHANNELS)}
             round_screens = []
             for candidate in tqdm(pending, desc=f"round {round_}: screening", unit="candidate",
                                   disable=not self.progress, leave=False):  # fmt: skip
@@ -589,7 +587,7 @@ class Analysis:
                     # a free-running screen that showed nothing before is not repeated (the cheap teacher-forced ones are)
                     round_screens.append(replace(earlier, engine_note="not rescreened: no gain in the previous round"))
                     continue
-                screen = self._guarded(candidate, lambda: self._screen(candidate, sigma_of(candidate)))
+                screen = self._guarded(candidate, lambda: self._screen(candidate, self._sigma_of(candidate)))
                 if screen is not None and not self._finite(screen):
                     self.failed[candidate.label] = ("every parameter value tried gave non-finite predictions (NaN or "
                                                     "infinite) on this data: check its hooks' return values")  # fmt: skip
@@ -605,14 +603,15 @@ class Analysis:
                 floor = max(settings.screen_gain, SHORTLIST_SHARE * ranked[0].train_gain)
                 ranked = [s for s in ranked if s.train_gain >= floor]
             shortlist = ranked[: settings.shortlist]
-            refits = [self._guarded(s.candidate, lambda: self._refit(s, sigma_of(s.candidate))) for s in shortlist]
+            refits = [self._guarded(s.candidate, lambda: self._refit(s, self._sigma_of(s.candidate))) for s in shortlist]
             # every shortlisted model's validation replay at once (side by side with --workers of 2 or more)
             self._prefetch([(r[0], self.val_blocks) for s, r in zip(shortlist, refits)
                             if r is not None and s.candidate.engine != STATIC_ENGINE])  # fmt: skip
             results = []
             for screen, refit in tqdm(list(zip(shortlist, refits)), desc=f"round {round_}: validating", unit="candidate",
                                       disable=not self.progress, leave=False):  # fmt: skip
-                validation = None if refit is None else self._guarded(screen.candidate, lambda: self._validate(screen, sigma_of(screen.candidate), refit))
+                sigma = self._sigma_of(screen.candidate)
+                validation = None if refit is None else self._guarded(screen.candidate, lambda: self._validate(screen, sigma, refit))
                 if validation is None:
                     continue
                 validations.append((round_, screen.candidate, validation))
@@ -628,7 +627,7 @@ class Analysis:
             # yet the offset's 38 % beat the sag's mean 30 %)
             screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
             candidate = screen.candidate
-            aliases = self._aliases(candidate, round_screens, results, sigma_of, round_, validations)
+            aliases = self._aliases(candidate, round_screens, results, round_, validations)
             self.model = validation.model
             entry = Accepted(candidate, validation, round_, self._parameters(candidate, validation), None, aliases)
             entry.derived = self._derived(candidate)
@@ -638,6 +637,10 @@ class Analysis:
             if refinement is not None:
                 pending.append(refinement)
         return accepted, screens, validations
+
+    def _sigma_of(self, candidate: Candidate) -> np.ndarray:
+        """This round's likelihood σ for `candidate`: teacher-forced in `TF_CHANNELS` if it is screened so."""
+        return self._round_sigma[_forced_channels(candidate)]
 
     def _guarded(self, candidate: Candidate, step: Callable[[], T]) -> T | None:
         """`step()` (a screen or validation of `candidate`); for an effect outside the library, an exception is
@@ -923,8 +926,7 @@ class Analysis:
             out[channel] = float(np.sqrt(np.mean(difference**2)) / LSB[channel]) if difference.size else 0.0
         return out
 
-    def _aliases(self, chosen: Candidate, screens: list[Screen], results, sigma_of: Callable[[Candidate], np.ndarray],
-                 round_, validations) -> list[dict]:  # fmt: skip
+    def _aliases(self, chosen: Candidate, screens: list[Screen], results, round_, validations) -> list[dict]:
         """For each near-alias of the accepted effect: did the validation data tell them apart?"""
         profile = profile_of(chosen.effect)
         out = []
@@ -941,7 +943,7 @@ class Analysis:
                 continue
             validation = validated.get(screen.candidate)
             if validation is None and screen.fit is not None and screen.train_gain > 0:
-                validation = self._validate(screen, sigma_of(screen.candidate))
+                validation = self._validate(screen, self._sigma_of(screen.candidate))
                 validations.append((round_, screen.candidate, validation))
             out.append(_alias_entry(chosen, alias, chosen_validation, validation, screen.train_gain,
                                     regime or profile_of(alias).separating_regime))  # fmt: skip
