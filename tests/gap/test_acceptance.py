@@ -154,7 +154,7 @@ NOT_TESTED_HERE = {
                            "which the split deals to training: analysed without the protection, its screen cut the "
                            "training error 50 %, but no validation block holds an overload to confirm it (gain 0.0 %). "
                            "A session with overloads in several blocks (a weight the servo cannot lift, held again and "
-                           "again) would test it",
+                           "again) would test it (`test_stall.py` names it on a 212 s session with three stalls)",
     "friction_heat": "the gears' friction losses in this session's motion warm a case by a fraction of a 1 °C count: "
                      "recorded without them, the readings differ by one count on 2.3 % of shoulder_lift's rows, 1.8 % "
                      "of elbow_flex's and under 0.5 % of the other joints' (the servos warm by 1-3 °C in all). A hold "
