@@ -1,6 +1,6 @@
 """Train the small adapters the evaluation compares, on the lift demonstrations the ACT base learns from.
 
-    python scripts/train_lift_adapters.py                         # all five, 3000 steps each, into checkpoints/
+    python scripts/train_lift_adapters.py                         # all six, 3000 steps each, into checkpoints/
     python scripts/train_lift_adapters.py --only=tear_lift_physical --steps=500 --out_root=outputs/adapters
 
 | checkpoint | targets (`lerobot-tear train --targets.type=`) |
@@ -8,10 +8,11 @@
 | `tear_lift_nominal` | `nominal`: the paper's recipe, the nominal capacity curves inverted |
 | `tear_lift_per_channel` | `nominal`, `--tiers=per_channel`: also single- and two-channel stress tiers (ours) |
 | `tear_lift_physical` | `physical`: the capacity the servo model computes for the 5 V SO-101 (sts3215_c001) |
+| `tear_lift_physical_per_channel` | `physical`, `--tiers=per_channel` (ours: the arm of world (b), docs/results.md) |
 | `dr_tear_lift` | `randomized`: DR-TeAR, a random capacity-curve triple per sample (64 triples, seed 0) |
 | `tear_lift_no_telemetry` | `nominal`, `--adapter.telemetry_inputs=false`: the no-telemetry baseline |
 
-All but `tear_lift_per_channel` use the paper's four tiers (`--tiers=paper`).
+All but the two `_per_channel` ones use the paper's four tiers (`--tiers=paper`).
 
 Each is `lerobot-tear train` (`lerobot_tear.training.train`) with d_model 32, 2 layers, 4 heads, ffn 64 (like
 the demo adapter, checkpoints/tear_lift_demo), the recipe's other defaults (batch 256, lr 5e-4 cosine, seed
@@ -50,6 +51,7 @@ ADAPTERS: dict[str, Recipe] = {
     "tear_lift_nominal": Recipe(NominalTargets()),
     "tear_lift_per_channel": Recipe(NominalTargets(), tiers="per_channel"),
     "tear_lift_physical": Recipe(PhysicalTargets()),
+    "tear_lift_physical_per_channel": Recipe(PhysicalTargets(), tiers="per_channel"),
     "dr_tear_lift": Recipe(RandomizedTargets()),
     "tear_lift_no_telemetry": Recipe(NominalTargets(), telemetry_inputs=False),
 }
