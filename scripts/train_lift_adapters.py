@@ -1,6 +1,6 @@
 """Train the small adapters the evaluation compares, on the lift demonstrations the ACT base learns from.
 
-    python scripts/train_lift_adapters.py                         # all six, 3000 steps each, into checkpoints/
+    python scripts/train_lift_adapters.py                         # the five shipped, 3000 steps each, into checkpoints/
     python scripts/train_lift_adapters.py --only=tear_lift_physical --steps=500 --out_root=outputs/adapters
 
 | checkpoint | targets (`lerobot-tear train --targets.type=`) |
@@ -8,7 +8,7 @@
 | `tear_lift_nominal` | `nominal`: the paper's recipe, the nominal capacity curves inverted |
 | `tear_lift_per_channel` | `nominal`, `--tiers=per_channel`: also single- and two-channel stress tiers (ours) |
 | `tear_lift_physical` | `physical`: the capacity the servo model computes for the 5 V SO-101 (sts3215_c001) |
-| `tear_lift_physical_per_channel` | `physical`, `--tiers=per_channel` (ours: the arm of world (b), docs/results.md) |
+| `tear_lift_physical_per_channel` | `physical`, `--tiers=per_channel` (ours; screened at 1000 steps in docs/results.md "Why TeAR harms in world (b), measured"; not shipped) |
 | `dr_tear_lift` | `randomized`: DR-TeAR, a random capacity-curve triple per sample (64 triples, seed 0) |
 | `tear_lift_no_telemetry` | `nominal`, `--adapter.telemetry_inputs=false`: the no-telemetry baseline |
 
@@ -45,13 +45,15 @@ class Recipe:
     targets: TargetsConfig
     telemetry_inputs: bool = True
     tiers: str = "paper"
+    shipped: bool = True
+    """Trained by default into checkpoints/; a recipe that is not is trained only with `--only`."""
 
 
 ADAPTERS: dict[str, Recipe] = {
     "tear_lift_nominal": Recipe(NominalTargets()),
     "tear_lift_per_channel": Recipe(NominalTargets(), tiers="per_channel"),
     "tear_lift_physical": Recipe(PhysicalTargets()),
-    "tear_lift_physical_per_channel": Recipe(PhysicalTargets(), tiers="per_channel"),
+    "tear_lift_physical_per_channel": Recipe(PhysicalTargets(), tiers="per_channel", shipped=False),
     "dr_tear_lift": Recipe(RandomizedTargets()),
     "tear_lift_no_telemetry": Recipe(NominalTargets(), telemetry_inputs=False),
 }
@@ -89,7 +91,7 @@ def main() -> None:
     parser.add_argument("--out_root", type=Path, default=CHECKPOINTS)
     args = parser.parse_args()
     ensure_demos(args.dataset_root, args.episodes)
-    for name in args.only or ADAPTERS:
+    for name in args.only or [name for name, recipe in ADAPTERS.items() if recipe.shipped]:
         report = train_adapter(name, args.dataset_root, args.steps, args.work_dir, args.out_root / name)
         tiers = ", ".join(f"{tier} {error:.4f}" for tier, error in report["val_target_error_by_tier"].items())
         print(
