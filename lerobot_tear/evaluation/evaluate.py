@@ -10,6 +10,9 @@ Studies (both on the lift env; the base is the scripted `LiftExpert` or a LeRobo
   (`sample_curve_set(8, 20260909, linear/exponential/sigmoid/polynomial)`, the paper's curve seed) instead of
   the nominal curves TeAR was trained on, under hot, T_mod, TC_mod and TCV_mod; the gains TeAR − base and
   TeAR − assumed inverse with 95 % curve-bootstrap intervals.
+- the sweep (`--sweep=true`): TeAR with other deployment bounds (α, γmax) and step scales, as the mean
+  stressed gain over the base per grid cell (the paper's bound-selection heatmap, its appendix "Selection of
+  correction bounds"); the cells the table already runs are taken from its jobs.
 
 One job is one (study, world, condition, method, evaluation seed) block of episodes (`episodes.run_block`,
 which steps them together on one batched twin, `So101LiftBatch`, each exactly as it would run alone), run by `--executor` (local worker processes by default, or Ray). Every finished job writes itself to
@@ -42,6 +45,8 @@ from lerobot_tear.evaluation.methods import ADAPTER_METHODS, METHODS, check_meth
 from lerobot_tear.evaluation.policies import PolicyConfig
 from lerobot_tear.evaluation.statistics import curve_bootstrap, paired_gain, seed_rates
 from lerobot_tear.paths import CHECKPOINTS
+from lerobot_tear.tear.configuration_tear import TeARConfig
+from lerobot_tear.tear.modeling_tear import CONFIG_FILENAME
 from lerobot_tear.validation import check_output_dir
 
 logger = logging.getLogger(__name__)
@@ -166,6 +171,13 @@ class EvalConfig:
         """The methods that can run: adapters need their checkpoint."""
         return [m for m in methods if m not in ADAPTER_METHODS or getattr(self, m) is not None]
 
+    def tear_bounds(self) -> tuple[float, float] | None:
+        """The (α, γmax) the `--tear` adapter deploys with (its config.json), or None without an adapter."""
+        if self.tear is None:
+            return None
+        adapter = TeARConfig.load(Path(self.tear) / CONFIG_FILENAME)
+        return (adapter.alpha, adapter.gamma_max_deploy)
+
 
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     return [seed * EPISODE_SEED_STRIDE + k for k in range(episodes)]
@@ -212,17 +224,39 @@ def plan(config: EvalConfig) -> list[Job]:
                         name = f"mismatch/c{index}/{condition}/{method}/s{seed}"
                         jobs.append(block(name, "action", condition, method, seed, curves=curve.to_dict()))
     if config.sweep:
-        stressed = [c for c in config.conditions if c in STRESSED]
-        cells = [("base", None, None)] + [("tear", a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max]
-        for world in config.worlds:
-            for condition in stressed:
-                for scale in config.sweep_step_scale:
-                    for method, alpha, gamma in cells:
-                        for seed in config.seeds:
-                            name = f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}/s{seed}"
-                            jobs.append(block(name, world, condition, method, seed,
-                                              alpha=alpha, gamma_max=gamma, step_scale=scale))  # fmt: skip
+        for (world, condition, scale, alpha, gamma), prefix in sweep_sources(config).items():
+            if prefix.startswith("sweep/"):
+                method = "base" if alpha is None else "tear"
+                for seed in config.seeds:
+                    jobs.append(block(f"{prefix}/s{seed}", world, condition, method, seed,
+                                      alpha=alpha, gamma_max=gamma, step_scale=scale))  # fmt: skip
     return jobs
+
+
+SweepKey = tuple[str, str, float, float | None, float | None]
+"""A sweep cell's block: (world, condition, step scale, α, γmax); α = γmax = None is the base."""
+
+
+def sweep_sources(config: EvalConfig) -> dict[SweepKey, str]:
+    """The job-name prefix (without `/s<seed>`) holding each sweep cell's episodes (stressed conditions only).
+
+    The cells the table runs anyway, the base and TeAR at its adapter's own bounds at step scale 1, are read
+    from the table's jobs (the same episodes bit for bit), not run twice."""
+    own = config.tear_bounds() if "tear" in config.runnable(config.methods) else None
+    bounds = [(None, None)] + [(a, g) for a in config.sweep_alpha for g in config.sweep_gamma_max]
+    sources: dict[SweepKey, str] = {}
+    for world in config.worlds:
+        for condition in [c for c in config.conditions if c in STRESSED]:
+            for scale in config.sweep_step_scale:
+                for alpha, gamma in bounds:
+                    if scale == 1.0 and alpha is None:
+                        prefix = f"table/{world}/{condition}/base"
+                    elif scale == 1.0 and (alpha, gamma) == own:
+                        prefix = f"table/{world}/{condition}/tear"
+                    else:
+                        prefix = f"sweep/{world}/{condition}/{_sweep_cell(scale, alpha, gamma)}"
+                    sources[(world, condition, scale, alpha, gamma)] = prefix
+    return sources
 
 
 def _sweep_cell(scale: float, alpha: float | None, gamma: float | None) -> str:
@@ -392,46 +426,74 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
 
 
 def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any] | None:
-    """Per world and step scale: the mean stressed gain of TeAR over the base [pp] on the (α, γmax) grid,
-    rows α, columns γmax."""
+    """Per world and step scale, on the (α, γmax) grid (rows α, columns γmax): TeAR's mean stressed gain
+    over the base [pp] (the paper's bound-selection heatmap), its std over evaluation seeds and bootstrap
+    95 % interval over the paired episodes, and each cell's success per condition beside the base's."""
     if not config.sweep:
         return None
     stressed = [c for c in config.conditions if c in STRESSED]
-    grids: dict[str, Any] = {}
+    sources = sweep_sources(config)
+
+    def outcomes(world: str, scale: float, bounds: tuple[float | None, float | None]) -> SeedOutcomes:
+        return {
+            seed: {c: _flat(results, sources[(world, c, scale, *bounds)], [seed]) for c in stressed}
+            for seed in config.seeds
+        }
+
+    keys = ("gain_pp", "std_over_seeds_pp", "ci95_pp", "success_pct", "base_success_pct")
+    out: dict[str, Any] = {key: {world: {} for world in config.worlds} for key in keys}
+    grid = [[(a, g) for g in config.sweep_gamma_max] for a in config.sweep_alpha]
     for world in config.worlds:
-        grids[world] = {}
         for scale in config.sweep_step_scale:
-            base = {
-                c: np.mean(
-                    _flat(results, f"sweep/{world}/{c}/{_sweep_cell(scale, None, None)}", config.seeds)
-                )
-                for c in stressed
+            base = outcomes(world, scale, (None, None))
+            cells = {
+                bounds: _sweep_gain(outcomes(world, scale, bounds), base) for row in grid for bounds in row
             }
-            grids[world][f"{scale:g}"] = [
-                [
-                    100
-                    * float(
-                        np.mean(
-                            [
-                                np.mean(
-                                    _flat(
-                                        results, f"sweep/{world}/{c}/{_sweep_cell(scale, a, g)}", config.seeds
-                                    )
-                                )
-                                - base[c]
-                                for c in stressed
-                            ]
-                        )
-                    )
-                    for g in config.sweep_gamma_max
-                ]
-                for a in config.sweep_alpha
-            ]
+            label = f"{scale:g}"
+            for key in ("gain_pp", "std_over_seeds_pp", "ci95_pp"):
+                out[key][world][label] = [[cells[bounds][key] for bounds in row] for row in grid]
+            out["success_pct"][world][label] = {
+                c: [[cells[bounds]["success_pct"][c] for bounds in row] for row in grid] for c in stressed
+            }
+            out["base_success_pct"][world][label] = _success_pct(base)
+    own = config.tear_bounds()
     return {
         "alpha": config.sweep_alpha,
         "gamma_max": config.sweep_gamma_max,
+        "step_scale": config.sweep_step_scale,
         "conditions": stressed,
-        "gain_pp": grids,
+        "episodes_per_cell": len(stressed) * len(config.seeds) * config.episodes,
+        "default": None if own is None else {"alpha": own[0], "gamma_max": own[1]},
+        **out,
+    }
+
+
+SeedOutcomes = dict[int, dict[str, list[bool]]]
+"""Episode outcomes of one sweep cell: evaluation seed → condition → success per paired episode."""
+
+
+def _success_pct(outcomes: SeedOutcomes) -> dict[str, float]:
+    conditions = next(iter(outcomes.values()))
+    return {c: 100 * float(np.mean([x for by_c in outcomes.values() for x in by_c[c]])) for c in conditions}
+
+
+def _sweep_gain(cell: SeedOutcomes, base: SeedOutcomes) -> dict[str, Any]:
+    """One sweep cell against the base over the stressed conditions: the gain pooled over all paired
+    episodes (as Table I's Δ) with its bootstrap interval, its std over evaluation seeds (None with one
+    seed), and the cell's success per condition."""
+    pooled = paired_gain(
+        [x for seed in cell for c in cell[seed] for x in cell[seed][c]],
+        [x for seed in cell for c in cell[seed] for x in base[seed][c]],
+    )
+    seed_gains = [
+        100 * float(np.mean([np.mean(by_c[c]) - np.mean(base[seed][c]) for c in by_c]))
+        for seed, by_c in cell.items()
+    ]
+    return {
+        "gain_pp": pooled["delta_pp"],
+        "std_over_seeds_pp": float(np.std(seed_gains, ddof=1)) if len(seed_gains) > 1 else None,
+        "ci95_pp": pooled["ci95_pp"],
+        "success_pct": _success_pct(cell),
     }
 
 
@@ -500,28 +562,50 @@ def markdown(summary: dict[str, Any]) -> str:
             lines.append(
                 f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |"
             )
-    sweep = summary.get("sweep")
-    if sweep:
-        for world, by_scale in sweep["gain_pp"].items():
-            for scale, grid in by_scale.items():
-                lines += [
-                    "",
-                    f"### Sweep: TeAR's mean stressed gain over the base (pp), world {world}, step scale ×{scale}",
-                    "",
-                    "| α \\ γmax | " + " | ".join(f"{g:g}" for g in sweep["gamma_max"]) + " |",
-                    "|---|" + "---|" * len(sweep["gamma_max"]),
-                ]
-                lines += [
-                    f"| {a:g} | " + " | ".join(f"{v:+.1f}" for v in row) + " |"
-                    for a, row in zip(sweep["alpha"], grid)
-                ]
+    if summary.get("sweep"):
+        lines += _sweep_markdown(summary["sweep"])
     if summary["skipped"]:
         lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
     return "\n".join(lines)
 
 
+def _sweep_markdown(sweep: dict[str, Any]) -> list[str]:
+    """The sweep's grids, one per world and step scale: gain ± std over seeds (with several) [bootstrap 95 %]
+    per cell, the adapter's own bounds in bold, each cell's size and the base's success under it."""
+    default = sweep["default"] and (sweep["default"]["alpha"], sweep["default"]["gamma_max"])
+    lines = []
+    for world, by_scale in sweep["gain_pp"].items():
+        for scale, grid in by_scale.items():
+            base = ", ".join(f"{c} {v:.0f} %" for c, v in sweep["base_success_pct"][world][scale].items())
+            lines += [
+                "",
+                f"### Sweep, world {WORLDS[world].split(':')[0]}, step scale ×{scale}: TeAR − base (pp)",
+                "",
+                (
+                    f"Mean stressed gain over the base (± std over evaluation seeds) [bootstrap 95 % over "
+                    f"{sweep['episodes_per_cell']} paired episodes per cell: "
+                    f"{', '.join(sweep['conditions'])}]; "
+                    f"rows α, columns γmax; bold: the adapter's own bounds. Base success: {base}."
+                ),
+                "",
+                "| α \\ γmax | " + " | ".join(f"{g:g}" for g in sweep["gamma_max"]) + " |",
+                "|---|" + "---|" * len(sweep["gamma_max"]),
+            ]
+            for i, alpha in enumerate(sweep["alpha"]):
+                cells = []
+                for j, gamma in enumerate(sweep["gamma_max"]):
+                    low, high = sweep["ci95_pp"][world][scale][i][j]
+                    std = sweep["std_over_seeds_pp"][world][scale][i][j]
+                    spread = "" if std is None else f" ± {std:.1f}"
+                    text = f"{grid[i][j]:+.1f}{spread} [{low:+.1f}, {high:+.1f}]"
+                    cells.append(f"**{text}**" if (alpha, gamma) == default else text)
+                lines.append(f"| {alpha:g} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
-    """Bar charts: success per condition and method for each world; the mismatch gains per curve triple."""
+    """Bar charts: success per condition and method for each world; the mismatch gains per curve triple; the
+    sweep's heatmap per world and step scale."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -562,20 +646,37 @@ def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
     if sweep:
         for world, by_scale in sweep["gain_pp"].items():
             for scale, grid in by_scale.items():
-                figure, axes = plt.subplots(figsize=(4.2, 3.4))
-                image = axes.imshow(np.asarray(grid), cmap="RdYlGn", origin="lower")
-                for (i, j), value in np.ndenumerate(np.asarray(grid)):
-                    axes.text(j, i, f"{value:+.1f}", ha="center", va="center", fontsize=8)
-                axes.set_xticks(range(len(sweep["gamma_max"])), [f"{g:g}" for g in sweep["gamma_max"]])
-                axes.set_yticks(range(len(sweep["alpha"])), [f"{a:g}" for a in sweep["alpha"]])
-                axes.set_xlabel("γmax")
-                axes.set_ylabel("α")
-                axes.set_title(
-                    f"TeAR − base, stressed mean (pp)\nworld {world}, step scale ×{scale}", fontsize=9
-                )
-                figure.colorbar(image, ax=axes)
-                written.append(_save(figure, folder / f"sweep_{world}_x{scale}.png"))
+                written.append(_save(_sweep_heatmap(sweep, world, scale, np.asarray(grid)),
+                                     folder / f"sweep_{world}_x{scale}.png"))  # fmt: skip
     return written
+
+
+def _sweep_heatmap(sweep: dict[str, Any], world: str, scale: str, grid: np.ndarray) -> Any:
+    """The paper's bound-selection heatmap (its appendix "Selection of correction bounds"): gain per
+    (α, γmax), the adapter's own bounds outlined; colours centred on zero (red: harm, green: a gain)."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    figure, axes = plt.subplots(figsize=(4.4, 3.6))
+    reach = max(1.0, float(np.abs(grid).max()))
+    image = axes.imshow(grid, cmap="RdYlGn", origin="lower", vmin=-reach, vmax=reach)
+    for (i, j), value in np.ndenumerate(grid):
+        axes.text(j, i, f"{value:+.1f}", ha="center", va="center", fontsize=8)
+    default = sweep["default"]
+    if default and default["alpha"] in sweep["alpha"] and default["gamma_max"] in sweep["gamma_max"]:
+        i, j = sweep["alpha"].index(default["alpha"]), sweep["gamma_max"].index(default["gamma_max"])
+        axes.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="black", linewidth=2))
+    axes.set_xticks(range(len(sweep["gamma_max"])), [f"{g:g}" for g in sweep["gamma_max"]])
+    axes.set_yticks(range(len(sweep["alpha"])), [f"{a:g}" for a in sweep["alpha"]])
+    axes.set_xlabel("γmax")
+    axes.set_ylabel("α")
+    axes.set_title(
+        f"TeAR − base, stressed mean (pp), {sweep['episodes_per_cell']} paired episodes per cell\n"
+        f"world {WORLDS[world].split(':')[0]}, step scale ×{scale}",
+        fontsize=8,
+    )
+    figure.colorbar(image, ax=axes)
+    return figure
 
 
 def _save(figure: Any, path: Path) -> Path:

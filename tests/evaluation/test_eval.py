@@ -282,7 +282,97 @@ def test_a_policy_that_reads_a_camera_fails_before_the_first_job(tmp_path):
 # --- the (α, γmax) and step-scale sweep ------------------------------------------------------------------------------
 
 
-def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
+def test_a_sweep_job_at_the_adapters_own_bounds_and_step_scale_1_repeats_the_table_job_bit_for_bit():
+    """Why the sweep reads those cells from the table's jobs instead of running them again."""
+    common = {"world": "action", "condition": "TC_mod", "seeds": [7], "horizon": 20}
+    tear = {"method": "tear", "adapter": str(CHECKPOINTS / "tear_lift_nominal"), **common}
+    table = evaluate.run_block(**tear)
+    assert table == evaluate.run_block(**tear, alpha=0.3, gamma_max=0.75, step_scale=1.0)
+    assert table != evaluate.run_block(**tear, alpha=0.1, gamma_max=0.75)  # the bounds do reach the episode
+    base = {"method": "base", **common}
+    assert evaluate.run_block(**base) == evaluate.run_block(**base, step_scale=1.0)
+
+
+def test_the_sweep_plans_only_the_cells_the_table_does_not_run(tmp_path):
+    config = EvalConfig(
+        worlds=["action"],
+        conditions=["cool", "hot"],
+        methods=["base", "tear"],
+        seeds=[3],
+        mismatch=False,
+        sweep=True,
+        sweep_alpha=[0.1, 0.3],
+        sweep_gamma_max=[0.75],
+        sweep_step_scale=[0.5, 1.0],
+        out=tmp_path,
+    )
+    assert config.tear_bounds() == (0.3, 0.75)  # tear_lift_nominal's config.json, the paper's bounds
+    sweep = sorted(job.name for job in plan(config) if job.name.startswith("sweep/"))
+    assert sweep == [  # stressed conditions only; at ×1 the base and (0.3, 0.75) come from the table
+        "sweep/action/hot/x0.5/a0.1_g0.75/s3",
+        "sweep/action/hot/x0.5/a0.3_g0.75/s3",
+        "sweep/action/hot/x0.5/base/s3",
+        "sweep/action/hot/x1/a0.1_g0.75/s3",
+    ]
+    sources = evaluate.sweep_sources(config)
+    assert sources[("action", "hot", 1.0, None, None)] == "table/action/hot/base"
+    assert sources[("action", "hot", 1.0, 0.3, 0.75)] == "table/action/hot/tear"
+    without_tear_in_table = EvalConfig(**{**config.__dict__, "methods": ["base"]})
+    assert evaluate.sweep_sources(without_tear_in_table)[("action", "hot", 1.0, 0.3, 0.75)] == (
+        "sweep/action/hot/x1/a0.3_g0.75"
+    )
+
+
+def _episodes(successes: list[int]) -> list[dict]:
+    return [{"success": bool(s)} for s in successes]
+
+
+def test_the_sweep_summary_reports_gain_spread_interval_and_success_per_cell(tmp_path):
+    """Hand-made outcomes, 2 seeds × 2 episodes under hot and T_mod; numbers computed by hand."""
+    config = EvalConfig(
+        worlds=["physical"],
+        conditions=["hot", "T_mod"],
+        methods=["base", "tear"],
+        seeds=[1, 2],
+        episodes=2,
+        mismatch=False,
+        sweep=True,
+        sweep_alpha=[0.1, 0.3],
+        sweep_gamma_max=[0.75],
+        out=tmp_path,
+    )
+    results = {
+        # the base: hot 1/4 lifted, T_mod 2/4
+        "table/physical/hot/base/s1": _episodes([1, 0]),
+        "table/physical/hot/base/s2": _episodes([0, 0]),
+        "table/physical/T_mod/base/s1": _episodes([1, 1]),
+        "table/physical/T_mod/base/s2": _episodes([0, 0]),
+        # TeAR at its own bounds (0.3, 0.75): the base's episodes exactly
+        **{f"table/physical/{c}/tear/s{s}": _episodes(v) for c, s, v in [
+            ("hot", 1, [1, 0]), ("hot", 2, [0, 0]), ("T_mod", 1, [1, 1]), ("T_mod", 2, [0, 0])]},
+        # α = 0.1: lifts every hot episode, loses T_mod of seed 1
+        "sweep/physical/hot/x1/a0.1_g0.75/s1": _episodes([1, 1]),
+        "sweep/physical/hot/x1/a0.1_g0.75/s2": _episodes([1, 1]),
+        "sweep/physical/T_mod/x1/a0.1_g0.75/s1": _episodes([0, 0]),
+        "sweep/physical/T_mod/x1/a0.1_g0.75/s2": _episodes([0, 0]),
+    }  # fmt: skip
+    sweep = evaluate.summarize_sweep(config, results)
+    assert sweep["default"] == {"alpha": 0.3, "gamma_max": 0.75}
+    assert sweep["episodes_per_cell"] == 8
+    # α = 0.1: paired differences hot (+0, +1, +1, +1), T_mod (−1, −1, 0, 0): mean 1/8 = +12.5 pp;
+    # per seed: s1 (hot +50, T_mod −100) → −25, s2 (+100, 0) → +50; their sample std 53.03 pp.
+    np.testing.assert_allclose(sweep["gain_pp"]["physical"]["1"], [[12.5], [0.0]])
+    assert sweep["std_over_seeds_pp"]["physical"]["1"][0][0] == pytest.approx(75 / math.sqrt(2))
+    low, high = sweep["ci95_pp"]["physical"]["1"][0][0]
+    assert -50.0 < low < 12.5 < high < 75.0
+    assert sweep["ci95_pp"]["physical"]["1"][1][0] == [0.0, 0.0]  # identical to the base episode by episode
+    assert sweep["success_pct"]["physical"]["1"] == {"hot": [[100.0], [25.0]], "T_mod": [[0.0], [50.0]]}
+    assert sweep["base_success_pct"]["physical"]["1"] == {"hot": 25.0, "T_mod": 50.0}
+    one_seed = evaluate.summarize_sweep(EvalConfig(**{**config.__dict__, "seeds": [1]}), results)
+    assert one_seed["std_over_seeds_pp"]["physical"]["1"] == [[None], [None]]  # no spread from one seed
+
+
+def test_the_sweep_grid_in_table_md_marks_the_adapters_own_bounds_and_states_its_size(tmp_path):
     config = EvalConfig(
         worlds=["action"],
         conditions=["TCV_mod"],
@@ -299,12 +389,16 @@ def test_sweep_cell_at_the_adapters_own_bounds_reproduces_the_table(tmp_path):
         executor=SERIAL,
     )
     summary = run(config)
-    grid = summary["sweep"]["gain_pp"]["action"]["1"]
-    assert np.shape(grid) == (1, 2)  # rows α, columns γmax
-    table_gain = summary["table"]["action"]["stressed_gain"]["tear"]["delta_pp"]
-    assert grid[0][0] == pytest.approx(table_gain)  # (0.30, 0.75) is the demo adapter's own deployment bound
+    assert np.shape(summary["sweep"]["gain_pp"]["action"]["1"]) == (1, 2)  # rows α, columns γmax
+    assert summary["jobs"] == 3  # the table's base and TeAR, and one sweep cell: (0.3, 1.0)
+    text = (tmp_path / "table.md").read_text()
+    grid = text[text.index("### Sweep, world (a) the paper's protocol, step scale ×1"):]
+    assert "1 paired episodes per cell: TCV_mod" in grid and "Base success: TCV_mod" in grid
+    row = next(line for line in grid.splitlines() if line.startswith("| 0.3 |"))
+    _, default, wider = row.strip("| ").split(" | ")
+    assert default.startswith("**") and not wider.startswith("**")  # (0.3, 0.75) in bold, no ± from one seed
+    assert "±" not in row
     assert (tmp_path / "figures" / "sweep_action_x1.png").exists()
-    assert "### Sweep" in (tmp_path / "table.md").read_text()
 
 
 def test_load_adapter_with_other_bounds_keeps_the_weights():
