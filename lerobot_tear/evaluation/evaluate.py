@@ -428,7 +428,9 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
 def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any] | None:
     """Per world and step scale, on the (α, γmax) grid (rows α, columns γmax): TeAR's mean stressed gain
     over the base [pp] (the paper's bound-selection heatmap), its std over evaluation seeds and bootstrap
-    95 % interval over the paired episodes, and each cell's success per condition beside the base's."""
+    95 % interval over the paired episodes, each cell's success per condition beside the base's, and, when
+    the grid holds the adapter's own bounds at step scale 1, each cell's paired gain over that cell (does
+    any cell beat the default?)."""
     if not config.sweep:
         return None
     stressed = [c for c in config.conditions if c in STRESSED]
@@ -440,10 +442,13 @@ def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
             for seed in config.seeds
         }
 
-    keys = ("gain_pp", "std_over_seeds_pp", "ci95_pp", "success_pct", "base_success_pct")
+    keys = ("gain_pp", "std_over_seeds_pp", "ci95_pp", "success_pct", "base_success_pct", "minus_default_pp")
     out: dict[str, Any] = {key: {world: {} for world in config.worlds} for key in keys}
     grid = [[(a, g) for g in config.sweep_gamma_max] for a in config.sweep_alpha]
+    own = config.tear_bounds()
+    has_default = 1.0 in config.sweep_step_scale and any(own in row for row in grid)
     for world in config.worlds:
+        default = _pooled(outcomes(world, 1.0, own)) if has_default else None
         for scale in config.sweep_step_scale:
             base = outcomes(world, scale, (None, None))
             cells = {
@@ -456,7 +461,11 @@ def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
                 c: [[cells[bounds]["success_pct"][c] for bounds in row] for row in grid] for c in stressed
             }
             out["base_success_pct"][world][label] = _success_pct(base)
-    own = config.tear_bounds()
+            out["minus_default_pp"][world][label] = (
+                None
+                if default is None
+                else [[paired_gain(_pooled(outcomes(world, scale, b)), default) for b in row] for row in grid]
+            )
     return {
         "alpha": config.sweep_alpha,
         "gamma_max": config.sweep_gamma_max,
@@ -472,6 +481,11 @@ SeedOutcomes = dict[int, dict[str, list[bool]]]
 """Episode outcomes of one sweep cell: evaluation seed → condition → success per paired episode."""
 
 
+def _pooled(outcomes: SeedOutcomes) -> list[bool]:
+    """A cell's episodes in one list, seed by seed and condition by condition: paired across cells."""
+    return [x for by_condition in outcomes.values() for episodes in by_condition.values() for x in episodes]
+
+
 def _success_pct(outcomes: SeedOutcomes) -> dict[str, float]:
     conditions = next(iter(outcomes.values()))
     return {c: 100 * float(np.mean([x for by_c in outcomes.values() for x in by_c[c]])) for c in conditions}
@@ -481,10 +495,7 @@ def _sweep_gain(cell: SeedOutcomes, base: SeedOutcomes) -> dict[str, Any]:
     """One sweep cell against the base over the stressed conditions: the gain pooled over all paired
     episodes (as Table I's Δ) with its bootstrap interval, its std over evaluation seeds (None with one
     seed), and the cell's success per condition."""
-    pooled = paired_gain(
-        [x for seed in cell for c in cell[seed] for x in cell[seed][c]],
-        [x for seed in cell for c in cell[seed] for x in base[seed][c]],
-    )
+    pooled = paired_gain(_pooled(cell), _pooled(base))
     seed_gains = [
         100 * float(np.mean([np.mean(by_c[c]) - np.mean(base[seed][c]) for c in by_c]))
         for seed, by_c in cell.items()
@@ -563,15 +574,16 @@ def markdown(summary: dict[str, Any]) -> str:
                 f"| {name} | {gain['mean_pp']:+.1f} | [{low:+.1f}, {high:+.1f}] | {gain['positive_curves']}/{gain['curves']} |"
             )
     if summary.get("sweep"):
-        lines += _sweep_markdown(summary["sweep"])
+        lines += markdown_sweep(summary["sweep"])
     if summary["skipped"]:
         lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
     return "\n".join(lines)
 
 
-def _sweep_markdown(sweep: dict[str, Any]) -> list[str]:
+def markdown_sweep(sweep: dict[str, Any]) -> list[str]:
     """The sweep's grids, one per world and step scale: gain ± std over seeds (with several) [bootstrap 95 %]
-    per cell, the adapter's own bounds in bold, each cell's size and the base's success under it."""
+    per cell, the adapter's own bounds in bold, each cell's size and the base's success under it; then the
+    best cell against the adapter's own bounds and the cells whose paired interval against it excludes 0."""
     default = sweep["default"] and (sweep["default"]["alpha"], sweep["default"]["gamma_max"])
     lines = []
     for world, by_scale in sweep["gain_pp"].items():
@@ -600,7 +612,27 @@ def _sweep_markdown(sweep: dict[str, Any]) -> list[str]:
                     text = f"{grid[i][j]:+.1f}{spread} [{low:+.1f}, {high:+.1f}]"
                     cells.append(f"**{text}**" if (alpha, gamma) == default else text)
                 lines.append(f"| {alpha:g} | " + " | ".join(cells) + " |")
+            against = sweep["minus_default_pp"][world][scale]
+            if against is not None:
+                lines += ["", _against_default(sweep, against)]
     return lines
+
+
+def _against_default(sweep: dict[str, Any], against: list[list[dict[str, Any]]]) -> str:
+    """One sentence: the best cell's paired gain over the adapter's own bounds, and which cells differ."""
+    cells = [
+        (gain, f"({alpha:g}, {gamma:g})")
+        for alpha, row in zip(sweep["alpha"], against)
+        for gamma, gain in zip(sweep["gamma_max"], row)
+    ]
+    best, name = max(cells, key=lambda cell: cell[0]["delta_pp"])
+    low, high = best["ci95_pp"]
+    apart = [f"{n} {g['delta_pp']:+.1f}" for g, n in cells if g["ci95_pp"][0] > 0 or g["ci95_pp"][1] < 0]
+    return (
+        f"Against the adapter's own bounds (paired, the same episodes): best cell {name} "
+        f"{best['delta_pp']:+.1f} pp [{low:+.1f}, {high:+.1f}]; cells whose interval excludes 0: "
+        f"{', '.join(apart) if apart else 'none'}."
+    )
 
 
 def plot(summary: dict[str, Any], folder: Path) -> list[Path]:

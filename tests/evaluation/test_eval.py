@@ -347,9 +347,9 @@ def test_the_sweep_summary_reports_gain_spread_interval_and_success_per_cell(tmp
         "table/physical/hot/base/s2": _episodes([0, 0]),
         "table/physical/T_mod/base/s1": _episodes([1, 1]),
         "table/physical/T_mod/base/s2": _episodes([0, 0]),
-        # TeAR at its own bounds (0.3, 0.75): the base's episodes exactly
+        # TeAR at its own bounds (0.3, 0.75): the base's episodes, but one more hot lift
         **{f"table/physical/{c}/tear/s{s}": _episodes(v) for c, s, v in [
-            ("hot", 1, [1, 0]), ("hot", 2, [0, 0]), ("T_mod", 1, [1, 1]), ("T_mod", 2, [0, 0])]},
+            ("hot", 1, [1, 1]), ("hot", 2, [0, 0]), ("T_mod", 1, [1, 1]), ("T_mod", 2, [0, 0])]},
         # α = 0.1: lifts every hot episode, loses T_mod of seed 1
         "sweep/physical/hot/x1/a0.1_g0.75/s1": _episodes([1, 1]),
         "sweep/physical/hot/x1/a0.1_g0.75/s2": _episodes([1, 1]),
@@ -361,13 +361,18 @@ def test_the_sweep_summary_reports_gain_spread_interval_and_success_per_cell(tmp
     assert sweep["episodes_per_cell"] == 8
     # α = 0.1: paired differences hot (+0, +1, +1, +1), T_mod (−1, −1, 0, 0): mean 1/8 = +12.5 pp;
     # per seed: s1 (hot +50, T_mod −100) → −25, s2 (+100, 0) → +50; their sample std 53.03 pp.
-    np.testing.assert_allclose(sweep["gain_pp"]["physical"]["1"], [[12.5], [0.0]])
+    np.testing.assert_allclose(sweep["gain_pp"]["physical"]["1"], [[12.5], [12.5]])
     assert sweep["std_over_seeds_pp"]["physical"]["1"][0][0] == pytest.approx(75 / math.sqrt(2))
     low, high = sweep["ci95_pp"]["physical"]["1"][0][0]
     assert -50.0 < low < 12.5 < high < 75.0
-    assert sweep["ci95_pp"]["physical"]["1"][1][0] == [0.0, 0.0]  # identical to the base episode by episode
-    assert sweep["success_pct"]["physical"]["1"] == {"hot": [[100.0], [25.0]], "T_mod": [[0.0], [50.0]]}
+    assert sweep["success_pct"]["physical"]["1"] == {"hot": [[100.0], [50.0]], "T_mod": [[0.0], [50.0]]}
     assert sweep["base_success_pct"]["physical"]["1"] == {"hot": 25.0, "T_mod": 50.0}
+    # α = 0.1 against the own bounds, pair by pair: hot (0, 0, +1, +1), T_mod (−1, −1, 0, 0): 0 on average.
+    alpha_01, own = sweep["minus_default_pp"]["physical"]["1"]
+    assert own == [{"delta_pp": 0.0, "ci95_pp": [0.0, 0.0]}]
+    assert alpha_01[0]["delta_pp"] == 0.0 and alpha_01[0]["ci95_pp"][0] < 0 < alpha_01[0]["ci95_pp"][1]
+    assert "best cell (0.1, 0.75) +0.0 pp" in "\n".join(evaluate.markdown_sweep(sweep))
+    assert "cells whose interval excludes 0: none." in "\n".join(evaluate.markdown_sweep(sweep))
     one_seed = evaluate.summarize_sweep(EvalConfig(**{**config.__dict__, "seeds": [1]}), results)
     assert one_seed["std_over_seeds_pp"]["physical"]["1"] == [[None], [None]]  # no spread from one seed
 
