@@ -619,17 +619,21 @@ def markdown_sweep(sweep: dict[str, Any]) -> list[str]:
 
 
 def _against_default(sweep: dict[str, Any], against: list[list[dict[str, Any]]]) -> str:
-    """One sentence: the best cell's paired gain over the adapter's own bounds, and which cells differ."""
+    """One sentence: the best other cell against the adapter's own bounds, and the cells that differ."""
+    own = (sweep["default"]["alpha"], sweep["default"]["gamma_max"])
     cells = [
         (gain, f"({alpha:g}, {gamma:g})")
         for alpha, row in zip(sweep["alpha"], against)
         for gamma, gain in zip(sweep["gamma_max"], row)
+        if (alpha, gamma) != own
     ]
+    if not cells:
+        return "The grid holds only the adapter's own bounds."
     best, name = max(cells, key=lambda cell: cell[0]["delta_pp"])
     low, high = best["ci95_pp"]
     apart = [f"{n} {g['delta_pp']:+.1f}" for g, n in cells if g["ci95_pp"][0] > 0 or g["ci95_pp"][1] < 0]
     return (
-        f"Against the adapter's own bounds (paired, the same episodes): best cell {name} "
+        f"Against the adapter's own bounds (paired, the same episodes): best other cell {name} "
         f"{best['delta_pp']:+.1f} pp [{low:+.1f}, {high:+.1f}]; cells whose interval excludes 0: "
         f"{', '.join(apart) if apart else 'none'}."
     )

@@ -371,7 +371,7 @@ def test_the_sweep_summary_reports_gain_spread_interval_and_success_per_cell(tmp
     alpha_01, own = sweep["minus_default_pp"]["physical"]["1"]
     assert own == [{"delta_pp": 0.0, "ci95_pp": [0.0, 0.0]}]
     assert alpha_01[0]["delta_pp"] == 0.0 and alpha_01[0]["ci95_pp"][0] < 0 < alpha_01[0]["ci95_pp"][1]
-    assert "best cell (0.1, 0.75) +0.0 pp" in "\n".join(evaluate.markdown_sweep(sweep))
+    assert "best other cell (0.1, 0.75) +0.0 pp" in "\n".join(evaluate.markdown_sweep(sweep))
     assert "cells whose interval excludes 0: none." in "\n".join(evaluate.markdown_sweep(sweep))
     one_seed = evaluate.summarize_sweep(EvalConfig(**{**config.__dict__, "seeds": [1]}), results)
     assert one_seed["std_over_seeds_pp"]["physical"]["1"] == [[None], [None]]  # no spread from one seed
