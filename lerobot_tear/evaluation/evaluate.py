@@ -633,7 +633,8 @@ def _against_default(sweep: dict[str, Any], against: list[list[dict[str, Any]]])
     low, high = best["ci95_pp"]
     apart = [f"{n} {g['delta_pp']:+.1f}" for g, n in cells if g["ci95_pp"][0] > 0 or g["ci95_pp"][1] < 0]
     return (
-        f"Against the adapter's own bounds (paired, the same episodes): best other cell {name} "
+        f"Against the adapter's own bounds at step scale ×1 (paired, the same episodes): best other cell "
+        f"{name} "
         f"{best['delta_pp']:+.1f} pp [{low:+.1f}, {high:+.1f}]; cells whose interval excludes 0: "
         f"{', '.join(apart) if apart else 'none'}."
     )
