@@ -614,13 +614,14 @@ def markdown_sweep(sweep: dict[str, Any]) -> list[str]:
                 lines.append(f"| {alpha:g} | " + " | ".join(cells) + " |")
             against = sweep["minus_default_pp"][world][scale]
             if against is not None:
-                lines += ["", _against_default(sweep, against)]
+                lines += ["", _against_default(sweep, against, own_scale=scale == "1")]
     return lines
 
 
-def _against_default(sweep: dict[str, Any], against: list[list[dict[str, Any]]]) -> str:
-    """One sentence: the best other cell against the adapter's own bounds, and the cells that differ."""
-    own = (sweep["default"]["alpha"], sweep["default"]["gamma_max"])
+def _against_default(sweep: dict[str, Any], against: list[list[dict[str, Any]]], own_scale: bool) -> str:
+    """One sentence: the best cell against the adapter's own bounds at ×1 (that cell itself left out on the ×1
+    grid, `own_scale`), and the cells whose paired interval against it excludes 0."""
+    own = (sweep["default"]["alpha"], sweep["default"]["gamma_max"]) if own_scale else None
     cells = [
         (gain, f"({alpha:g}, {gamma:g})")
         for alpha, row in zip(sweep["alpha"], against)

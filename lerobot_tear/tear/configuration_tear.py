@@ -4,6 +4,10 @@ Defaults are the paper's reference adapter (appendix "Hyperparameters and traini
 encoder layers of width 128 with four heads, FFN 256, GELU, no dropout, α = 0.30, γmax = 0.50 in training and
 0.75 at deployment, smoothstep gate with corners 42→55 °C, 0.60→1.00 (current / rated) and 0.90→0.50
 (voltage / rated). The config travels with the weights as `config.json`.
+
+The bounds (α, γmax) = (0.30, 0.75) stay the default on the SO-101: swept on the lift task in both worlds
+(docs/results.md, "The (α, γmax) and step-scale sweep"), no cell of the 3×3 grid around them is separated from
+them at 36 paired episodes per cell.
 """
 
 from __future__ import annotations
