@@ -377,6 +377,36 @@ def test_the_sweep_summary_reports_gain_spread_interval_and_success_per_cell(tmp
     assert one_seed["std_over_seeds_pp"]["physical"]["1"] == [[None], [None]]  # no spread from one seed
 
 
+def test_under_each_grid_the_best_cell_against_the_default_leaves_out_only_the_default_itself():
+    """On the ×1 grid the adapter's own cell is the reference itself; on the ×0.5 grid the same bounds are
+    another cell and may be the best (hand-made gains, one α row, γmax 0.5 and 0.75)."""
+
+    def gain(delta: float, low: float, high: float) -> dict:
+        return {"delta_pp": delta, "ci95_pp": [low, high]}
+
+    sweep = {
+        "alpha": [0.3],
+        "gamma_max": [0.5, 0.75],
+        "conditions": ["hot"],
+        "episodes_per_cell": 3,
+        "default": {"alpha": 0.3, "gamma_max": 0.75},
+        "gain_pp": {"action": {"0.5": [[10.0, 40.0]], "1": [[10.0, 30.0]]}},
+        "std_over_seeds_pp": {"action": {"0.5": [[None, None]], "1": [[None, None]]}},
+        "ci95_pp": {"action": {"0.5": [[[0.0, 20.0], [20.0, 60.0]]], "1": [[[0.0, 20.0], [10.0, 50.0]]]}},
+        "base_success_pct": {"action": {"0.5": {"hot": 0.0}, "1": {"hot": 0.0}}},
+        "minus_default_pp": {
+            "action": {
+                "0.5": [[gain(-20.0, -40.0, -5.0), gain(10.0, -5.0, 25.0)]],
+                "1": [[gain(-20.0, -40.0, -5.0), gain(0.0, 0.0, 0.0)]],
+            }
+        },
+    }
+    half, whole = [line for line in evaluate.markdown_sweep(sweep) if line.startswith("Against")]
+    assert "best other cell (0.3, 0.75) +10.0 pp [-5.0, +25.0]" in half
+    assert "best other cell (0.3, 0.5) -20.0 pp [-40.0, -5.0]" in whole
+    assert whole.endswith("cells whose interval excludes 0: (0.3, 0.5) -20.0.")
+
+
 def test_the_sweep_grid_in_table_md_marks_the_adapters_own_bounds_and_states_its_size(tmp_path):
     config = EvalConfig(
         worlds=["action"],
