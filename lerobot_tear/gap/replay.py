@@ -30,6 +30,7 @@ from lerobot_tear.gap.split import Block
 from lerobot_tear.servo.calibrated import servo_model_from_dict, servo_model_to_dict
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
 from lerobot_tear.servo.replay import teacher_forced
+from lerobot_tear.servo.union import UnionModel, union_of
 from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.replay import free_running
 from lerobot_tear.sim.twin import TwinConfig
@@ -146,18 +147,42 @@ class Replayer:
         return run
 
     def free_runs(self, requests: Sequence[tuple[ServoModel, Sequence[Block]]]) -> list[FreeRun]:
-        """`free_run` of several models: with more than one worker each model's replay is a job of the worker pool,
-        so the models replay side by side (a batched twin runs one model; with one worker they run in turn)."""
+        """`free_run` of several models in as few batches as their effects allow: models that can share a batch
+        (`union_of`: their union model, each environment with its own model's parameter row) are environments of
+        one batched twin, split between the worker processes; batches that cannot be joined run side by side in the
+        worker pool (in turn with one worker). Each model's blocks predict what `free_run` alone predicts."""
+        groups = _union_groups([model for model, _ in requests])
         pool = worker_pool(self.workers)
-        if pool is None or len(requests) < 2:
-            return [self.free_run(model, blocks) for model, blocks in requests]
-        with ThreadPoolExecutor(len(requests)) as waiting:  # threads that only wait for the pool's processes
-            runs = list(waiting.map(lambda request: self._replay(*request, None, None, 1, pool), requests))
+        side_by_side = pool is not None and len(groups) > 1
+
+        def replay(group: tuple[UnionModel | None, list[int]]) -> list[FreeRun]:
+            union, members = group
+            blocks = [b for m in members for b in requests[m][1]]
+            workers = 1 if side_by_side or len(blocks) < self.workers else self.workers
+            if union is None:
+                return [self._replay(requests[members[0]][0], blocks, None, None, workers, pool)]
+            values = np.concatenate([np.repeat(union.rows[k : k + 1], len(requests[m][1]), axis=0) for k, m in enumerate(members)])
+            run = self._replay(union.model, blocks, None, None, workers, pool, union.names, values)
+            counts = np.cumsum([0] + [len(requests[m][1]) for m in members])
+            return [FreeRun.joined([run.part(b) for b in range(counts[k], counts[k + 1])]) for k in range(len(members))]
+
+        if side_by_side:
+            with ThreadPoolExecutor(len(groups)) as waiting:  # threads that only wait for the pool's processes
+                replayed = list(waiting.map(replay, groups))
+        else:
+            replayed = [replay(group) for group in groups]
+        runs: list[FreeRun | None] = [None] * len(requests)
+        for (_, members), group_runs in zip(groups, replayed):
+            for m, run in zip(members, group_runs):
+                runs[m] = run
         self.env_seconds += sum(len(b) for _, blocks in requests for b in blocks) * self.period_s
         return runs
 
     def _replay(self, model: ServoModel, blocks: Sequence[Block], vector: ParameterVector | None,
-                candidates: np.ndarray | None, workers: int, executor: Executor | None) -> FreeRun:  # fmt: skip
+                candidates: np.ndarray | None, workers: int, executor: Executor | None,
+                names: Sequence[str] = (), block_values: np.ndarray | None = None) -> FreeRun:  # fmt: skip
+        """Free-run `model` over `blocks` (K `candidates` of `vector`'s entries, or each block with its own row of
+        `block_values` [blocks, len(names)] of the parameters `names`)."""
         frame = self.data.log.frame
         rows = np.concatenate([b.rows for b in blocks])
         block = np.concatenate([np.full(len(b), k) for k, b in enumerate(blocks)])
@@ -165,15 +190,17 @@ class Replayer:
         sub["episode_index"] = block
         sub["frame_index"] = np.concatenate([np.arange(len(b)) for b in blocks])
         log = replace(self.data.log, frame=sub)
-        names = None if vector is None else vector.names
+        if block_values is not None:
+            vector = ParameterVector.from_names(model, list(names))
+        elif vector is not None:
+            vector = ParameterVector.from_names(model, vector.names)
         k = 1 if candidates is None else len(candidates)
         prediction = free_running(
             log, config=self.twin, servo_model=model, segment_s=1e9, on_divergence="mark", progress=self.progress,
-            workers=workers, executor=executor,
-            vector=None if candidates is None else ParameterVector.from_names(model, names),
+            workers=workers, executor=executor, vector=vector,
             candidates=None if candidates is None else np.asarray(candidates, dtype=float),
             noise_seeds=np.array([b.index for b in blocks]),
-            period_s=self.period_s,
+            period_s=self.period_s, segment_values=block_values,
         )  # fmt: skip
         channels = {c: prediction[c] if candidates is not None else prediction[c][None] for c in FREE_RUN_CHANNELS}
         diverged = np.asarray(prediction.diverged).reshape(k, len(blocks))
@@ -208,3 +235,16 @@ class Replayer:
             frame = self.data.log.frame.iloc[self.episode_rows(episodes)].reset_index(drop=True)
             self._episode_logs = {"episodes": episodes, "log": replace(self.data.log, frame=frame)}
         return self._episode_logs["log"]
+
+
+def _union_groups(models: Sequence[ServoModel]) -> list[tuple[UnionModel | None, list[int]]]:
+    """`models` (by index) in groups that share a batch, each with its union (None for a group of one model): every
+    model joins the first group whose union it can join (`union_of`), else starts its own."""
+    groups: list[list[int]] = []
+    for m, model in enumerate(models):
+        home = next((g for g in groups if union_of([models[i] for i in g] + [model]) is not None), None)
+        if home is None:
+            groups.append([m])
+        else:
+            home.append(m)
+    return [(union_of([models[i] for i in g]) if len(g) > 1 else None, g) for g in groups]

@@ -99,6 +99,10 @@ class Effect(Component):
     """Default value of each setting in `choices`."""
     hooks: ClassVar[frozenset[str]] = frozenset()
     """The hook points this class implements (found when it is registered)."""
+    neutral: ClassVar[dict[str, float]] = {}
+    """Parameter values at which the effect, switched on, changes nothing: a model with it on at these values
+    replays bit for bit as the model with it off (tested per effect), so models that differ in which effects
+    they have can run as environments of one batch (`lerobot_tear.servo.union`). Empty: no such values."""
 
     def __init__(self, enabled: bool | None = None, **values: Any) -> None:
         settings = {key: values.pop(key) for key in list(values) if key in self.choices}
@@ -128,6 +132,14 @@ class Effect(Component):
                     f"{effect.__name__}.channels must name telemetry channels from {TELEMETRY_CHANNELS}, "
                     f"got {effect.channels!r}"
                 )
+            specs = effect.parameter_specs()
+            for parameter, value in effect.neutral.items():
+                spec = specs.get(parameter)
+                if spec is None or not spec.min <= value <= spec.max:
+                    raise TypeError(
+                        f"{effect.__name__}.neutral[{parameter!r}] = {value!r} must be a value within the bounds of one "
+                        f"of its parameters ({', '.join(f'{n} [{p.min:g}, {p.max:g}]' for n, p in specs.items())})"
+                    )
             effect.name = name
             effect.hooks = frozenset(h for h in HOOKS if getattr(effect, h, None) is not getattr(Effect, h, None))
             unknown_methods = {

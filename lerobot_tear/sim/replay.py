@@ -70,6 +70,7 @@ def free_running(
     executor: Executor | None = None,
     noise_seeds: np.ndarray | None = None,
     period_s: float | None = None,
+    segment_values: np.ndarray | None = None,
 ) -> Prediction:
     """Replay `log` (a `TelemetryLog`) free-running; see the module docstring.
 
@@ -90,6 +91,9 @@ def free_running(
             every time, so its prediction does not depend on what it was batched with.
         period_s: the control period the goals are written at (default: the log's mean row spacing within
             episodes); a caller replaying parts of one log gives the whole log's, for the same reason.
+        segment_values: each segment's own values of `vector`'s entries ([segments, len(vector)]), instead of
+            `candidates`: segments of different models in one batch, e.g. the models of one
+            `lerobot_tear.servo.union.UnionModel`, each segment with its model's row; channels stay [rows, joints].
     """
     config = _config_for(log, config or TwinConfig())
     model = servo_model or config.servo_model()
@@ -104,6 +108,14 @@ def free_running(
             raise ValueError(f"noise_seeds must give one seed per segment ({n_segments}), got shape {noise_seeds.shape}")
         segments = replace(segments, index=noise_seeds)
     n_candidates = 1 if candidates is None else len(candidates)
+    rows = None
+    if segment_values is not None:
+        if candidates is not None or vector is None:
+            raise ValueError("segment_values need the ParameterVector they are values of (vector=...) and no candidates")
+        rows = np.asarray(segment_values, dtype=float)
+        if rows.shape != (n_segments, len(vector)):
+            raise ValueError(f"segment_values must be [segments, len(vector)] = [{n_segments}, {len(vector)}], got {rows.shape}")
+        vector.check(rows)
     if candidates is not None:
         if vector is None:
             raise ValueError("candidates need the ParameterVector they are values of (vector=...)")
@@ -112,10 +124,10 @@ def free_running(
         rows = np.repeat(np.asarray(candidates, dtype=float), n_segments, axis=0)
     envs = len(segments.first_row)
     groups = np.array_split(np.arange(envs), max(1, min(workers, envs)))
-    names = None if vector is None else vector.names
+    names = None if rows is None else vector.names
     jobs = [
         (_subset(segments, g), servo_model_to_dict(model), effect_modules_of(model), asdict(config), str(calibration_dir),
-         robot_id, on_divergence, names, None if candidates is None else rows[g])
+         robot_id, on_divergence, names, None if rows is None else rows[g])
         for g in groups
     ]  # fmt: skip
     if len(jobs) == 1 and executor is None:

@@ -6,9 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from lerobot_tear.servo.effect import Effect
+from lerobot_tear.servo.effect import Effect, registered_effects
 from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.servo.parameter import Parameter
+from lerobot_tear.servo.union import union_of
+from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.replay import free_running
 
 from lerobot_tear.sim.poses import pose
@@ -106,36 +108,80 @@ def test_a_stretch_predicts_the_same_whatever_it_is_replayed_with_given_its_seed
         free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]))
 
 
-# Each effect with a parameter value at which it does nothing: (the model without it, the model with it on at that value).
-NEUTRAL = {
-    "supply_sag": ("-supply_sag", "supply_sag:r_ohm=0"),
-    "copper_tempco": ("-copper_tempco", "copper_tempco:alpha_per_k=0"),
-    "kt_derating": ("-kt_derating", "kt_derating:beta_per_k=0"),
-    "ambient_drift": ("", "+ambient_drift,ambient_drift:rate_k_per_h=0"),
-    "latency": ("", "+latency,latency:delay_s=0"),
-    "controller_gain": ("", "+controller_gain,controller_gain:p_scale=1"),
-    "coulomb_friction": ("-coulomb_friction", "coulomb_friction:base_nm=0"),
-    "viscous_friction": ("-viscous_friction", "viscous_friction:b_nm_s_per_rad=0"),
-    "thermal_friction": ("", "+thermal_friction,thermal_friction:beta_per_k=0"),
-    "backlash": ("", "+backlash,backlash:gap_deg=0"),
-    "payload": ("", "+payload,payload:mass_kg=0"),
-    "sensor_bias": ("", "+sensor_bias"),  # every offset 0 by default
-    "gear_efficiency": ("-gear_efficiency", "gear_efficiency:motor_coeff=0,gear_efficiency:external_coeff=0"),
-}
+# Each effect's model without it; switched on at its declared `Effect.neutral` values it must replay the same.
+NEUTRAL_OFF = {
+    "supply_sag": "-supply_sag", "copper_tempco": "-copper_tempco", "kt_derating": "-kt_derating", "ambient_drift": "",
+    "latency": "", "controller_gain": "", "coulomb_friction": "-coulomb_friction",
+    "viscous_friction": "-viscous_friction", "thermal_friction": "", "backlash": "", "payload": "",
+    "sensor_bias": "", "gear_efficiency": "-gear_efficiency",
+}  # fmt: skip
+
+
+def neutral_spec(effect: str) -> str:
+    """The `--effects` spec that switches `effect` on at its declared neutral values."""
+    values = registered_effects()[effect].neutral
+    return ",".join([f"+{effect}"] + [f"{effect}:{name}={value:g}" for name, value in values.items()])
+
+
+def test_the_effects_with_neutral_values_are_the_ones_the_union_of_models_rests_on():
+    # the library's effects that can be on in one environment of a batch and off in another (a new one is added here)
+    assert {name for name, effect in registered_effects().items() if effect.neutral} >= set(NEUTRAL_OFF)
+    assert registered_effects()["controller_gain"].neutral == {"p_scale": 1.0}  # a gain of 1 is the firmware's own
+    assert not registered_effects()["thermal_coupling"].neutral  # no capacity or resistance removes a thermal node
 
 
 @pytest.fixture(scope="module")
 def neutral_replays(own_log):
     """Free runs of the log's first 2 s, by effects spec (each spec replayed once)."""
     head = replace(own_log, frame=own_log.frame.iloc[:60])
-    return {spec: free_running(head, servo_model=ServoModel("sts3215_c001", spec), segment_s=1e9)
-            for spec in sorted({spec for pair in NEUTRAL.values() for spec in pair})}  # fmt: skip
+    specs = {spec for effect, off in NEUTRAL_OFF.items() for spec in (off, neutral_spec(effect))}
+    return {spec: free_running(head, servo_model=ServoModel("sts3215_c001", spec), segment_s=1e9) for spec in sorted(specs)}
 
 
-@pytest.mark.parametrize("effect", sorted(NEUTRAL))
+@pytest.mark.parametrize("effect", sorted(NEUTRAL_OFF))
 def test_an_effect_on_at_its_neutral_value_replays_bit_for_bit_as_the_effect_off(neutral_replays, effect):
-    # what a batch of models with different effect sets would rest on: each effect on, at its neutral value where a
-    # model has it off (the compiled step then takes other branches, so equality is not automatic)
-    off, neutral = (neutral_replays[spec] for spec in NEUTRAL[effect])
+    # what a batch of models with different effect sets rests on (`lerobot_tear.servo.union`): each effect on, at its
+    # neutral values where a model has it off (the compiled step then takes other branches, so equality is not automatic)
+    off, neutral = neutral_replays[NEUTRAL_OFF[effect]], neutral_replays[neutral_spec(effect)]
     for channel in off.channels:
         np.testing.assert_array_equal(neutral[channel], off[channel], err_msg=channel)
+
+
+UNION_MODELS = ("", "+latency,latency:delay_s=0.06", "-supply_sag,+backlash,backlash:gap_deg=1.5",
+                "kt_derating:beta_per_k=-0.0025,+controller_gain,controller_gain:p_scale=0.6")  # fmt: skip
+"""Models with different effect sets (latency, backlash and a controller gain only in one each, supply sag off in one)
+and a refitted value (kt derating): what a wave of the model-gap workflow's candidates looks like."""
+
+
+def test_models_with_different_effects_replay_in_one_batch_as_each_replays_alone(own_log):
+    models = [ServoModel("sts3215_c001", spec) for spec in UNION_MODELS]
+    union = union_of(models)
+    assert union is not None and union.rows.shape == (len(models), len(union.names))
+    head = own_log.frame.iloc[:150]  # 5 s of motion
+    batch = replace(own_log, frame=pd.concat([head.assign(episode_index=k) for k in range(len(models))], ignore_index=True))
+    vector = ParameterVector.from_names(union.model, list(union.names))
+    together = free_running(batch, servo_model=union.model, segment_s=1e9, vector=vector, segment_values=union.rows,
+                            noise_seeds=np.zeros(len(models), dtype=int))  # fmt: skip
+    alone = [free_running(replace(own_log, frame=head), servo_model=model, segment_s=1e9) for model in models]
+    for k, prediction in enumerate(alone):
+        for channel in prediction.channels:
+            np.testing.assert_array_equal(together[channel][150 * k : 150 * (k + 1)], prediction[channel],
+                                          err_msg=f"{UNION_MODELS[k]!r} {channel}")  # fmt: skip
+    # the models do differ, so the equality above is each environment running its own model
+    assert np.abs(alone[1]["pos"] - alone[0]["pos"]).max() > 0.5 and np.abs(alone[2]["voltage"] - alone[0]["voltage"]).max() > 0
+
+
+def test_models_that_cannot_share_a_batch_have_no_union():
+    with_coupling, without = ServoModel("sts3215_c001"), ServoModel("sts3215_c001", "-thermal_coupling")
+    assert union_of([with_coupling, without]) is None  # thermal coupling has no neutral values
+    shoulder, wrist = (ServoModel("sts3215_c001", f"+payload,payload:mass_kg=0.2,payload:joint={j}") for j in ("elbow_flex", "wrist_flex"))
+    assert union_of([shoulder, wrist]) is None  # one effect, two settings
+    assert union_of([ServoModel("sts3215_c001"), ServoModel("sts3215_c018")]) is None  # two servo variants
+
+
+def test_a_model_with_an_effect_off_holds_its_neutral_values_in_the_union():
+    union = union_of([ServoModel("sts3215_c001"), ServoModel("sts3215_c001", "-supply_sag,+latency,latency:delay_s=0.05")])
+    rows = dict(zip(union.names, union.rows.T))
+    assert rows["supply_sag.r_ohm"].tolist() == [ServoModel("sts3215_c001").effects["supply_sag"].r_ohm, 0.0]
+    assert rows["latency.delay_s"].tolist() == [0.0, 0.05]
+    assert union.model.effects["supply_sag"].enabled and union.model.effects["latency"].enabled

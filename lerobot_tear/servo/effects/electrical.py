@@ -78,6 +78,7 @@ class CopperTempco(Effect):
     """
 
     channels = ("current", "load", "temperature")
+    neutral = {"alpha_per_k": 0.0}
     alpha_per_k = Parameter(
         0.00393, 0.0, 0.01, "1/K", "IEC 60028: annealed copper, 0.393 %/K", "temperature coefficient of resistance"
     )
@@ -94,6 +95,7 @@ class KtDerating(Effect):
     """
 
     channels = ("current", "load", "position")
+    neutral = {"beta_per_k": 0.0}
     beta_per_k = Parameter(
         -0.0012,
         -0.003,
@@ -136,6 +138,7 @@ class SupplySag(Effect):
     """
 
     channels = ("voltage", "current", "load")
+    neutral = {"r_ohm": 0.0}
     r_ohm = Parameter(
         0.15,
         0.0,

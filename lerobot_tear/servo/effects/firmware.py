@@ -130,6 +130,7 @@ class Latency(Effect):
     """
 
     channels = ("position", "load", "current")
+    neutral = {"delay_s": 0.0}
     enabled_by_default = False
     delay_s = Parameter(
         0.02, 0.0, 0.2, "s", "estimate: 10–40 ms of USB-serial and firmware delay; mujoco_playground's SO-101 sysid task estimates it first",
@@ -172,6 +173,7 @@ class ControllerGain(Effect):
     """
 
     channels = ("position", "load", "current")
+    neutral = {"p_scale": 1.0}
     enabled_by_default = False
     p_scale = Parameter(
         1.0, 0.25, 4.0, "", "nominal 1 (firmware applies the P register as documented)", "gain ratio", log=True

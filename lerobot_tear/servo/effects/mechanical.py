@@ -52,6 +52,7 @@ class CoulombFriction(Effect):
     """
 
     channels = ("position", "load", "current")
+    neutral = {"base_nm": 0.0}
     base_nm = Parameter(0.052, 0.0, 0.5, "N·m", "Rhoban/bam m1.json friction_base (STS3215 7.4 V)", "unloaded friction")
 
     def friction(self, limit: np.ndarray, bank: ServoBank) -> np.ndarray:
@@ -83,6 +84,7 @@ class GearEfficiency(Effect):
     """
 
     channels = ("position", "velocity", "load", "current")
+    neutral = {"motor_coeff": 0.0, "external_coeff": 0.0}
     motor_coeff = Parameter(
         0.40, 0.0, 0.9, "",
         "derived: the STS3215 C001 datasheet stall torque, 19.5 kg·cm at 7.4 V (DFRobot / TheRobotStudio "
@@ -118,6 +120,7 @@ class ViscousFriction(Effect):
     """Viscous friction of the gear train: −b·ω."""
 
     channels = ("velocity", "load", "current")
+    neutral = {"b_nm_s_per_rad": 0.0}
     b_nm_s_per_rad = Parameter(
         0.059, 0.0, 1.0, "N·m·s/rad", "Rhoban/bam m1.json friction_viscous (STS3215 7.4 V)", "viscous coefficient"
     )
@@ -131,6 +134,7 @@ class ThermalFriction(Effect):
     """Gear grease thins as the servo warms: friction scales by (1 + β·(T_case − 25 °C)), floored at 0."""
 
     channels = ("velocity", "load", "current")
+    neutral = {"beta_per_k": 0.0}
     enabled_by_default = False
     beta_per_k = Parameter(
         -0.004, -0.02, 0.02, "1/K", "estimate: grease viscosity falls a few %/K (no STS3215 data)", "friction tempco"
@@ -178,6 +182,7 @@ class Backlash(Effect):
     """
 
     channels = ("position", "load", "current")
+    neutral = {"gap_deg": 0.0}
     enabled_by_default = False
     gap_deg = Parameter(0.9, 0.0, 3.0, "deg", "spec ≤ 0.5°; 0.87–1° measured (SO-ARM100#134)", "total play")
 
@@ -261,6 +266,7 @@ class Payload(Effect):
     """
 
     channels = ("load", "current", "temperature", "position")
+    neutral = {"mass_kg": 0.0}
     enabled_by_default = False
     mass_kg = Parameter(0.5, 0.0, 3.0, "kg", "user setting", "payload mass", per_servo=False)
     lever_m = Parameter(

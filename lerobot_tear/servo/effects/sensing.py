@@ -26,6 +26,7 @@ class SensorBias(Effect):
     """Constant offsets in reported telemetry; a position offset also shifts where the loop holds the joint."""
 
     channels = ("position", "current", "voltage", "temperature")
+    neutral = {"position_deg": 0.0, "current_a": 0.0, "voltage_v": 0.0, "temperature_c": 0.0}
     enabled_by_default = False
     position_deg = Parameter(0.0, -5.0, 5.0, "deg", "user setting", "encoder offset")
     current_a = Parameter(0.0, -0.5, 0.5, "A", "user setting", "current reading offset")

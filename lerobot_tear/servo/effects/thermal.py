@@ -98,6 +98,7 @@ class AmbientDrift(Effect):
     """The room warms or cools during a session at a constant rate."""
 
     channels = ("temperature",)
+    neutral = {"rate_k_per_h": 0.0}
     enabled_by_default = False
     rate_k_per_h = Parameter(
         1.0, -20.0, 20.0, "K/h", "user setting", "ambient temperature change per hour", per_servo=False
