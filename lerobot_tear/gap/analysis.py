@@ -358,8 +358,8 @@ class Analysis:
         return FreeRun.joined([self._free_runs[key, b] for b in blocks])
 
     def _prefetch(self, requests: list[tuple[ServoModel, list[Block]]]) -> None:
-        """Fill the free-run cache for several models at once, each model's blocks in one batch: side by side in the
-        worker pool with `--workers` of 2 or more (`Replayer.free_runs`), in turn with one."""
+        """Fill the free-run cache for several models at once: every model's missing blocks in one batch of their
+        union, split between the `--workers` processes (`Replayer.free_runs`)."""
         missing: dict[str, tuple[ServoModel, list[Block]]] = {}
         for model, blocks in requests:
             key = self._key(model)
@@ -1117,9 +1117,13 @@ def expected_reading(value: np.ndarray, lsb: float, noise_counts: float) -> np.n
     centre = np.rint(np.nan_to_num(counts))
     reach = int(np.ceil(4.0 * noise_counts)) + 1
     mean = np.zeros_like(counts)
+    below = special.ndtr((centre - reach - 0.5 - counts) / noise_counts)  # P(reading below the lowest level's count)
     for k in range(-reach, reach + 1):
         level = centre + k
-        mean += level * (special.ndtr((level + 0.5 - counts) / noise_counts) - special.ndtr((level - 0.5 - counts) / noise_counts))
+        # a level's upper edge is the next one's lower edge (half-integers, exact): each edge's CDF computed once
+        upper = special.ndtr((level + 0.5 - counts) / noise_counts)
+        mean += level * (upper - below)
+        below = upper
     return np.where(np.isfinite(counts), mean, np.nan) * lsb
 
 

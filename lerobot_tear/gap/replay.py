@@ -3,7 +3,8 @@
 Both wrap the servo model's own replays (`lerobot_tear.sim.replay.free_running`,
 `lerobot_tear.servo.replay.teacher_forced`) and evaluate K parameter candidates of one effect in the same
 call (`ParameterVector.set_batch`): a free-running batch is K × blocks environments of one batched twin, a
-teacher-forced one K leading entries of the same array arithmetic.
+teacher-forced one K leading entries of the same array arithmetic. Different models (a round's shortlisted
+candidates) replay as environments of one batch of their union (`lerobot_tear.servo.union`, `free_runs`).
 
 - **Free-running** starts each block from its first measured row and then follows only the logged goals, so
   every later row is the model's own prediction (position, velocity, load, current, voltage, status). The
