@@ -14,8 +14,8 @@ what a user runs. The baseline, timed in the same run on the same machine, is th
 seconds of free-running replay, the ratio to the baseline and the target (under 2 minutes for an hour).
 The analysis caps the blocks it replays (validation 12, test 20, fit 4) and subsamples teacher-forced fits to
 20,000 rows, so its cost grows far slower than the data. `--workers 2` is `lerobot-tear gap --workers=2`: the
-free-running replays in two processes (one model's blocks split between them, the shortlisted models side by
-side); the table says how many the figures used.
+free-running replays in two processes (one batch's environments split between them: one model's blocks, or a
+round's shortlisted models as one batch of their union); the table says how many the figures used.
 """
 
 from __future__ import annotations
