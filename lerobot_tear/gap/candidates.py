@@ -120,14 +120,18 @@ def velocity(data: GapData) -> np.ndarray:
     return data.channel("vel")
 
 
+def moving(data: GapData) -> np.ndarray:
+    """True where a joint turns faster than a hold's speed (per row and joint)."""
+    return np.abs(data.channel("vel")) > HOLD_SPEED_DEG_S
+
+
 def moving_direction(data: GapData) -> np.ndarray:
-    v = data.channel("vel")
-    return np.where(np.abs(v) > HOLD_SPEED_DEG_S, np.sign(v), 0.0)
+    return np.where(moving(data), np.sign(data.channel("vel")), 0.0)
 
 
 def loaded_motion(data: GapData) -> np.ndarray:
     """|duty| where the joint moves: the torque its gears transmit in motion (a hold's is set by the friction band)."""
-    return np.where(np.abs(data.channel("vel")) > HOLD_SPEED_DEG_S, np.abs(data.channel("load")), 0.0)
+    return np.where(moving(data), np.abs(data.channel("load")), 0.0)
 
 
 def friction_power(data: GapData) -> np.ndarray:
