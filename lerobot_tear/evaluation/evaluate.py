@@ -451,9 +451,8 @@ def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
         default = _pooled(outcomes(world, 1.0, own)) if has_default else None
         for scale in config.sweep_step_scale:
             base = outcomes(world, scale, (None, None))
-            cells = {
-                bounds: _sweep_gain(outcomes(world, scale, bounds), base) for row in grid for bounds in row
-            }
+            cell_outcomes = {bounds: outcomes(world, scale, bounds) for row in grid for bounds in row}
+            cells = {bounds: _sweep_gain(cell, base) for bounds, cell in cell_outcomes.items()}
             label = f"{scale:g}"
             for key in ("gain_pp", "std_over_seeds_pp", "ci95_pp"):
                 out[key][world][label] = [[cells[bounds][key] for bounds in row] for row in grid]
@@ -464,7 +463,7 @@ def summarize_sweep(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
             out["minus_default_pp"][world][label] = (
                 None
                 if default is None
-                else [[paired_gain(_pooled(outcomes(world, scale, b)), default) for b in row] for row in grid]
+                else [[paired_gain(_pooled(cell_outcomes[b]), default) for b in row] for row in grid]
             )
     return {
         "alpha": config.sweep_alpha,
