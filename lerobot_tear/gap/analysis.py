@@ -551,24 +551,28 @@ class Analysis:
         return keep, not_testable
 
     # --- 7. selection --------------------------------------------------------------------------------------------
-    def _sigma(self, model: ServoModel, forced: tuple[str, ...] = ()) -> np.ndarray:
-        """[joints, channels] residual scale of `model` on the training blocks (the likelihood's σ): free-running,
-        except temperature and the `forced` channels, whose scale is the teacher-forced residual's over every
-        training block (a candidate is weighed by the error of the prediction it is fitted and scored on)."""
+    def _sigmas(self, model: ServoModel) -> dict[tuple[str, ...], np.ndarray]:
+        """[joints, channels] residual scales of `model` on the training blocks (the likelihood's σ), keyed by the
+        channels taken teacher-forced: free-running, except temperature and those channels, whose scale is the
+        teacher-forced residual's over every training block (a candidate is weighed by the error of the
+        prediction it is fitted and scored on). Both keys, () and TF_CHANNELS, from one scoring pass."""
         scores = self._scores(model, self.fit_blocks)
         tf_scores = score(self.data, self.split.blocks_of("train"), teacher_forced=self._teacher_forced(model),
                           channels=TF_CHANNELS)  # fmt: skip
-        sigma = np.zeros((len(self.data.joints), len(SCORED_CHANNELS)))
-        for c, channel in enumerate(SCORED_CHANNELS):
-            if channel == "status":
-                sigma[:, c] = 1.0
-                continue
-            source = tf_scores if channel == "temperature" or channel in forced else scores
-            sq, n = source.sq[0, ..., c].sum(axis=0), source.n[..., c].sum(axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                rms = np.sqrt(sq / n)
-            sigma[:, c] = np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
-        return sigma
+        sigmas = {}
+        for forced in ((), TF_CHANNELS):
+            sigma = np.zeros((len(self.data.joints), len(SCORED_CHANNELS)))
+            for c, channel in enumerate(SCORED_CHANNELS):
+                if channel == "status":
+                    sigma[:, c] = 1.0
+                    continue
+                source = tf_scores if channel == "temperature" or channel in forced else scores
+                sq, n = source.sq[0, ..., c].sum(axis=0), source.n[..., c].sum(axis=0)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    rms = np.sqrt(sq / n)
+                sigma[:, c] = np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
+            sigmas[forced] = sigma
+        return sigmas
 
     def _select(self, candidates: list[Candidate], noise: dict):
         settings = self.settings
@@ -578,7 +582,7 @@ class Analysis:
         pending = list(candidates)
         previous: dict[Candidate, Screen] = {}
         for round_ in range(1, settings.max_terms + 1):
-            self._round_sigma = {(): self._sigma(self.model), TF_CHANNELS: self._sigma(self.model, TF_CHANNELS)}
+            self._round_sigma = self._sigmas(self.model)
             round_screens = []
             for candidate in tqdm(pending, desc=f"round {round_}: screening", unit="candidate",
                                   disable=not self.progress, leave=False):  # fmt: skip
