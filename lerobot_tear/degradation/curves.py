@@ -270,6 +270,13 @@ class CapacityModel:
         """Combined capacity ρ_T·ρ_C·ρ_V `[...]` from telemetry `[..., 3]`."""
         return np.prod(self.channel_capacities(telemetry), axis=-1)
 
+    def at_floor(self, telemetry: ArrayLike) -> np.ndarray:
+        """Boolean `[...]`: some channel's capacity is at its curve's floor `min_cap` (for the servo model's
+        curves, `physical_capacity_model`: the overheat cut or the protection current, where the firmware
+        unloads or limits the motor)."""
+        floors = np.array([curve.min_cap for curve in self.curves])
+        return (self.channel_capacities(telemetry) <= floors).any(axis=-1)
+
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """JSON-ready `{"T": {...}, "C": {...}, "V": {...}}`, e.g. a calibrated model file."""
         return {channel: curve.to_dict() for channel, curve in zip(STRESS_CHANNELS, self.curves)}

@@ -64,26 +64,66 @@ def physical_capacity_model(
     Registers are the variant's arm-joint values (LeRobot reconfigures only the gripper, which TeAR
     passes through).
     """
-    if not 0.0 < floor < 1.0:
-        raise ValueError(f"floor must be in (0, 1), got {floor!r}")
-    model = variant if isinstance(variant, ServoModel) else ServoModel(variant, effects)
-    registers = {name: register.default for name, register in BY_NAME.items()} | model.variant.register_values
+    model, registers = _model_and_registers(variant, effects, floor)
     return CapacityModel(
         T=_temperature_curve(model, registers, floor),
         C=_current_curve(registers, floor),
-        V=Kinky(breakpoints=(floor, 1.0), values=(floor, 1.0), min_cap=floor),
+        V=_voltage_curve(floor),
     )
 
 
+def motion_capacity_model(
+    variant: ServoVariant | ServoModel, effects: EffectSet | None = None, floor: float = PHYSICAL_FLOOR
+) -> CapacityModel:
+    """`physical_capacity_model` with heat costing nothing below the overheat cut: ρ_T = 1 up to
+    Max_Temperature_Limit − 1 and the floor from the limit on (from `UNPROTECTED_MAX_C` when the cut is
+    disarmed); ρ_C and ρ_V unchanged.
+
+    What a step's motion loses on light loads: the position loop is far from duty saturation there, so the
+    motion is set by the position error and the firmware's profile, not by the torque per unit duty heat
+    lowers (ours, measured on the twin by `scripts/probe_step_capacity.py`: a step sent to a servo at 55-61 °C
+    moves the joint 0.91-1.14× as far as on the cool arm; docs/results.md "Why TeAR harms in world (b)"),
+    while a sagging supply lowers the voltage the duty applies, and so the motion itself.
+    """
+    _, registers = _model_and_registers(variant, effects, floor)
+    top = _top_of_temperature_table(registers)
+    return CapacityModel(
+        T=Kinky(breakpoints=(top - 1.0, top), values=(1.0, floor), min_cap=floor),
+        C=_current_curve(registers, floor),
+        V=_voltage_curve(floor),
+    )
+
+
+def _model_and_registers(
+    variant: ServoVariant | ServoModel, effects: EffectSet | None, floor: float
+) -> tuple[ServoModel, dict[str, int]]:
+    if not 0.0 < floor < 1.0:
+        raise ValueError(f"floor must be in (0, 1), got {floor!r}")
+    model = variant if isinstance(variant, ServoModel) else ServoModel(variant, effects)
+    return model, {name: register.default for name, register in BY_NAME.items()} | model.variant.register_values
+
+
+def _cuts_torque(registers: dict[str, int]) -> bool:
+    """Unloading_Condition arms the overheat protection: the firmware unloads at Max_Temperature_Limit."""
+    return bool(registers["Unloading_Condition"] & UnloadBit.OVERHEAT)
+
+
+def _top_of_temperature_table(registers: dict[str, int]) -> float:
+    """Max_Temperature_Limit where the overheat cut is armed, else `UNPROTECTED_MAX_C`."""
+    return float(registers["Max_Temperature_Limit"]) if _cuts_torque(registers) else UNPROTECTED_MAX_C
+
+
 def _temperature_curve(model: ServoModel, registers: dict[str, int], floor: float) -> Kinky:
-    limit = float(registers["Max_Temperature_Limit"])
-    cuts_torque = bool(registers["Unloading_Condition"] & UnloadBit.OVERHEAT)
-    top = limit if cuts_torque else UNPROTECTED_MAX_C
+    top = _top_of_temperature_table(registers)
     temperatures = np.arange(REFERENCE_TEMPERATURE_C, top + 1.0)
     capacity = np.clip(torque_per_duty_ratio(model, temperatures), floor, 1.0)
-    if cuts_torque:
+    if _cuts_torque(registers):
         capacity[-1] = floor  # Present_Temperature reads whole degrees: the last reading below is limit − 1
     return Kinky(breakpoints=tuple(temperatures), values=tuple(capacity), min_cap=floor)
+
+
+def _voltage_curve(floor: float) -> Kinky:
+    return Kinky(breakpoints=(floor, 1.0), values=(floor, 1.0), min_cap=floor)
 
 
 def _current_curve(registers: dict[str, int], floor: float) -> Kinky:

@@ -29,6 +29,8 @@ CONFIG_FORMAT_VERSION: Final[int] = 1
 
 GATE_SHAPES: Final[tuple[str, ...]] = ("smoothstep", "linear")
 ACTIVATIONS: Final[tuple[str, ...]] = ("gelu", "relu")
+TOKEN_TELEMETRY: Final[tuple[str, ...]] = ("raw", "severity")
+"""What a token carries of its telemetry: the reading itself (the paper's) or its gate severity coordinates."""
 TELEMETRY_CHANNELS: Final[tuple[str, ...]] = ("temperature", "current", "voltage")
 """Order of the telemetry's last axis: T in °C, C = current / rated current, V = voltage / rated voltage."""
 
@@ -56,6 +58,13 @@ class TeARConfig:
         passthrough_indices: Action indices that are never corrected (e.g. the SO-101 gripper).
         nominal_telemetry: (T, C, V) fed to a token instead of a non-finite reading, so that one faulty
             sensor does not turn the other indices' corrections into NaN. Must lie in the nominal band.
+        token_telemetry: What each (a_j, ·, ·, ·) token carries of its telemetry. "raw" (the paper's token,
+            T in °C, C and V as ratios) or "severity" (ours): each channel's gate coordinate
+            s_c(x_c − b_c)/w_c (the paper's normalized severity, eq. gate, unclipped), 0 at the gate's onset
+            and 1 where it is fully open. Raw °C (≈ 40-75) outweighs C, V and a (≈ 0-1) ~50× in the
+            token, and the pre-LayerNorm then makes it nearly scale-free: a small adapter cannot tell 62 °C
+            from 72 °C, nor heat alone from heat with a sagging supply (docs/results.md, "Why the adapter
+            amplifies under heat alone"). Checkpoints without the key are "raw".
         telemetry_inputs: False builds the no-telemetry baseline (TRANSIC-style residual): every token
             sees `nominal_telemetry` instead of the reading, and the gate is always open, since without
             telemetry the adapter cannot know when the arm is nominal.
@@ -79,6 +88,7 @@ class TeARConfig:
     passthrough_indices: tuple[int, ...] = ()
     # The reference code's "healthy" / masked-channel values (30 °C, 0.30, 0.96).
     nominal_telemetry: tuple[float, float, float] = (30.0, 0.30, 0.96)
+    token_telemetry: str = "raw"
     telemetry_inputs: bool = True
 
     def __post_init__(self) -> None:
@@ -88,6 +98,7 @@ class TeARConfig:
             raise ValueError(f"d_model={self.d_model} must be divisible by n_heads={self.n_heads}")
         _check_choice("activation", self.activation, ACTIVATIONS)
         _check_choice("gate_shape", self.gate_shape, GATE_SHAPES)
+        _check_choice("token_telemetry", self.token_telemetry, TOKEN_TELEMETRY)
         _check_fraction("dropout", self.dropout, include_one=False)
         _check_fraction("alpha", self.alpha, reason="actions live in [-1, 1]")
         for name in ("gamma_max_train", "gamma_max_deploy"):

@@ -46,6 +46,8 @@ class TeARReference(nn.Module):
             gate = torch.ones_like(action)
             telemetry = self.nominal_telemetry.expand_as(telemetry)
         gate = gate.masked_fill(self.passthrough, 0.0)
+        if config.token_telemetry == "severity":
+            telemetry = self.telemetry_gate.coordinates(telemetry)
 
         action_tokens = self.token_proj(torch.cat([action.unsqueeze(-1), telemetry], dim=-1))
         state_token = self.state_proj(state).unsqueeze(1)

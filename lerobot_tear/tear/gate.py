@@ -69,9 +69,13 @@ class TelemetryGate(nn.Module):
             )
         if faulty is None:
             faulty = faulty_readings(telemetry)
-        severity = ((telemetry - self.onsets) / self.widths).clamp(0.0, 1.0)
+        severity = self.coordinates(telemetry).clamp(0.0, 1.0)
         gate = self._ramp(severity).sum(dim=-1).clamp(max=1.0)
         return gate.masked_fill(faulty, 0.0)
+
+    def coordinates(self, telemetry: Tensor) -> Tensor:
+        """Unclipped severity (x_c − b_c)/w_c [..., A, 3]: 0 at each channel's onset, 1 where it is fully open."""
+        return (telemetry - self.onsets) / self.widths
 
     def extra_repr(self) -> str:
         return f"shape={self.shape!r}, onsets={self.onsets.tolist()}, widths={self.widths.tolist()}"

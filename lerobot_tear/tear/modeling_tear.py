@@ -247,12 +247,16 @@ class TeARAdapter(nn.Module):
     def _read_telemetry(self, telemetry: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         return _read_telemetry(telemetry, *self._telemetry_rules())
 
-    def _telemetry_rules(self) -> tuple[TelemetryGate | None, Tensor, Tensor | None]:
+    def _telemetry_rules(
+        self,
+    ) -> tuple[TelemetryGate | None, Tensor, Tensor | None, TelemetryGate | None]:
         """The gate (None: the no-telemetry baseline, always open), the nominal reading for faulty indices,
-        and the pass-through mask (None: no index)."""
+        the pass-through mask (None: no index), and the gate whose severity coordinates the tokens carry
+        (None: the raw reading, `token_telemetry="raw"`)."""
         passthrough = self.passthrough if self.config.passthrough_indices else None
         gate = self.telemetry_gate if self.config.telemetry_inputs else None
-        return gate, self.nominal_telemetry, passthrough
+        severity = self.telemetry_gate if self.config.token_telemetry == "severity" else None
+        return gate, self.nominal_telemetry, passthrough, severity
 
     def _check_inputs(self, state: Tensor, action: Tensor, telemetry: Tensor) -> None:
         config = self.config
@@ -453,12 +457,16 @@ class _Deployment(NamedTuple):
 
 
 def _read_telemetry(
-    telemetry: Tensor, gate: TelemetryGate | None, nominal: Tensor, passthrough: Tensor | None
+    telemetry: Tensor,
+    gate: TelemetryGate | None,
+    nominal: Tensor,
+    passthrough: Tensor | None,
+    severity: TelemetryGate | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """(gate applied [B, A], faulty mask [B, A], telemetry for the tokens, faulty readings made nominal).
 
     Without a gate (the no-telemetry baseline) the reading is ignored: the gate is open everywhere and every
-    token sees the nominal reading.
+    token sees the nominal reading. With `severity`, the tokens carry its coordinates of that reading.
     """
     if gate is None:
         faulty = torch.zeros(telemetry.shape[:-1], dtype=torch.bool, device=telemetry.device)
@@ -468,6 +476,8 @@ def _read_telemetry(
         faulty = faulty_readings(telemetry)
         applied = gate(telemetry, faulty)
         token_telemetry = torch.where(faulty.unsqueeze(-1), nominal, telemetry)
+    if severity is not None:
+        token_telemetry = severity.coordinates(token_telemetry)
     if passthrough is not None:
         applied = applied.masked_fill(passthrough, 0.0)
     return applied, faulty, token_telemetry

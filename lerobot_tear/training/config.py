@@ -44,6 +44,9 @@ class AdapterOptions:
     gamma_max_train: float = _PAPER["gamma_max_train"]
     # γmax the saved adapter deploys with (eval mode).
     gamma_max_deploy: float = _PAPER["gamma_max_deploy"]
+    # What a token carries of its telemetry: raw (the paper's: T in °C, C, V) or severity (ours: the gate's
+    # coordinates, 0 at its onset and 1 where it is fully open, so no channel outweighs the others).
+    token_telemetry: str = _PAPER["token_telemetry"]
     # False trains the no-telemetry baseline: same network, telemetry hidden, gate always open.
     telemetry_inputs: bool = _PAPER["telemetry_inputs"]
 

@@ -9,38 +9,56 @@ model is a registered choice, `--targets.type=...`:
 
 - `nominal`: the paper's linear curves (`NOMINAL`, reference code `env/thermal_model.py`);
 - `physical`: derived from the servo model of `variant`, or of a calibrated-model file (`--targets.model=FILE`,
-  with `--targets.effects` on top), by `physical_capacity_model`;
+  with `--targets.effects` on top), by `physical_capacity_model` (`--targets.heat=torque`) or
+  `motion_capacity_model` (`--targets.heat=motion`, ours: heat costs nothing below the overheat cut);
 - `file`: a calibrated model, JSON as `CapacityModel.to_dict` writes it ({"T": {...}, "C": ..., "V": ...});
 - `randomized`: DR-TeAR, each sample assigned one of the triples `sample_curve_set(n_curves, seed)`.
+
+Where a channel sits at its model's floor (`--targets.at_floor`): `invert` (the paper's eq. sftarget) asks for
+clip(a_d/ρ_min), the largest correction; `pass` (ours) asks for a_d itself. For the servo model's curves the
+floor is where the STS3215's protection acts (the overheat cut at Max_Temperature_Limit, the protection
+current), where no command buys torque the firmware withholds, so amplifying there is no remedy; and a
+cliff of targets from "as commanded" to "as much as possible" a degree wide is one a small network blurs
+into the temperatures below it (docs/results.md, "Why the adapter amplifies under heat alone").
 """
 
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Final
 
 import draccus
 import numpy as np
 
 from lerobot_tear.degradation.action_model import compensation_target, supervision_capacity
 from lerobot_tear.degradation.curves import NOMINAL, CapacityModel
-from lerobot_tear.degradation.physical import physical_capacity_model
+from lerobot_tear.degradation.physical import motion_capacity_model, physical_capacity_model
 from lerobot_tear.degradation.profiles import TRAINING_TIERS, TelemetryBand, clean_mask
 from lerobot_tear.degradation.sampler import DR_COUNT, DR_SEED, sample_curve_set
 from lerobot_tear.json_files import read_json_object
 from lerobot_tear.servo.calibrated import build_servo_model
 from lerobot_tear.servo.effect import load_effect_modules
+from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.servo.variant import DEFAULT_VARIANT, load_variant
 from lerobot_tear.tear.action_space import GRIPPER_INDEX
 from lerobot_tear.training.data import Demonstrations, TrainingInputError
 
 
+FLOOR_TARGETS: Final[tuple[str, ...]] = ("invert", "pass")
+"""What the target asks for where a channel is at its capacity floor (`--targets.at_floor`)."""
+
+
 @dataclass
 class TargetsConfig(draccus.ChoiceRegistry, abc.ABC):
     """Which capacity model ρ̃ the supervision targets invert."""
+
+    # Where a channel is at its capacity floor (the servo's protection cut): invert (the paper's
+    # clip(a/ρ_min)) or pass (ours: the demonstration command, no correction).
+    at_floor: str = "invert"
 
     @abc.abstractmethod
     def capacity_models(self) -> list[CapacityModel]:
@@ -60,6 +78,12 @@ class NominalTargets(TargetsConfig):
         return [NOMINAL]
 
 
+PHYSICAL_HEAT: Final[Mapping[str, Callable[[ServoModel], CapacityModel]]] = MappingProxyType(
+    {"torque": physical_capacity_model, "motion": motion_capacity_model}
+)
+"""`--targets.heat` of the physical targets: the capacity model of the servo model each names."""
+
+
 @TargetsConfig.register_subclass("physical")
 @dataclass
 class PhysicalTargets(TargetsConfig):
@@ -73,16 +97,21 @@ class PhysicalTargets(TargetsConfig):
     effects: str = ""
     # Modules registering effects of your own that the model file names (dotted names or .py paths).
     effect_modules: str = ""
+    # What heat costs: torque (ρ_T = kt/R, the static torque per unit duty) or motion (ours: nothing below the
+    # overheat cut, as a step's motion on light loads; motion_capacity_model).
+    heat: str = "torque"
 
     def __post_init__(self) -> None:
         if self.effect_modules:
             load_effect_modules(self.effect_modules)
         load_variant(self.variant)  # an unknown variant fails here, listing the available ones
+        if self.heat not in PHYSICAL_HEAT:
+            raise ValueError(f"--targets.heat={self.heat!r} is not one of {list(PHYSICAL_HEAT)}")
 
     def capacity_models(self) -> list[CapacityModel]:
         try:
             model = build_servo_model(self.variant, self.effects, self.model)
-            return [physical_capacity_model(model)]
+            return [PHYSICAL_HEAT[self.heat](model)]
         except ValueError as error:
             raise TrainingInputError(f"--targets.type=physical: {error}") from None
 
@@ -148,15 +177,31 @@ class SupervisedSet:
         return len(self.action)
 
 
+def supervision_target(
+    action: np.ndarray,
+    telemetry: np.ndarray,
+    model: CapacityModel,
+    passthrough_indices: Sequence[int] = (GRIPPER_INDEX,),
+    at_floor: str = "invert",
+) -> np.ndarray:
+    """a* `[..., d]` for demonstration commands `[..., d]` under telemetry `[..., d, 3]`: clip(a/ρ̃, −1, 1)
+    (paper eq. sftarget), and with `at_floor="pass"` the command itself where a channel is at its floor."""
+    if at_floor not in FLOOR_TARGETS:
+        raise ValueError(f"--targets.at_floor={at_floor!r} is not one of {list(FLOOR_TARGETS)}")
+    target = compensation_target(action, supervision_capacity(telemetry, model, passthrough_indices))
+    return np.where(model.at_floor(telemetry), action, target) if at_floor == "pass" else target
+
+
 def augment_by_tier(
     demonstrations: Demonstrations,
     models: Sequence[CapacityModel],
     rng: np.random.Generator,
     tiers: Mapping[str, TelemetryBand] = TRAINING_TIERS,
     passthrough_indices: Sequence[int] = (GRIPPER_INDEX,),
+    at_floor: str = "invert",
 ) -> SupervisedSet:
     """One copy of every frame per tier, telemetry drawn in the tier, and the target a* under one of `models`
-    (`TargetsConfig.capacity_models()`), each sample's drawn uniformly.
+    (`TargetsConfig.capacity_models()`), each sample's drawn uniformly (`supervision_target`).
 
     Draw order on `rng`: each tier's telemetry (tier order), then the capacity-model assignment.
     """
@@ -164,15 +209,15 @@ def augment_by_tier(
     telemetry = np.concatenate([band.sample(rng, n_joints, batch=n) for band in tiers.values()])
     action = np.tile(demonstrations.action, (len(tiers), 1))
     assignment = rng.integers(len(models), size=len(action))
-    capacity = np.empty_like(action)
+    target = np.empty_like(action)
     for k, model in enumerate(models):
         rows = assignment == k
-        capacity[rows] = supervision_capacity(telemetry[rows], model, passthrough_indices)
+        target[rows] = supervision_target(action[rows], telemetry[rows], model, passthrough_indices, at_floor)
     return SupervisedSet(
         state=np.tile(demonstrations.state, (len(tiers), 1)),
         action=action,
         telemetry=telemetry,
-        target=compensation_target(action, capacity),
+        target=target,
         clean=clean_mask(telemetry),
         tier=np.repeat(np.arange(len(tiers)), n),
         tiers=tuple(tiers),

@@ -307,8 +307,11 @@ def train(config: TrainConfig, *, progress: bool = True) -> TrainingReport:
     train_rng, val_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(2))
     passthrough = config.adapter.adapter_config().passthrough_indices  # targets keep ρ = 1 where TeAR passes
     tiers = config.training_tiers
-    train_set = augment_by_tier(train_demos, models, train_rng, tiers, passthrough)
-    val_set = None if val_demos is None else augment_by_tier(val_demos, models, val_rng, tiers, passthrough)
+    at_floor = config.targets.at_floor
+    train_set = augment_by_tier(train_demos, models, train_rng, tiers, passthrough, at_floor)
+    val_set = (
+        None if val_demos is None else augment_by_tier(val_demos, models, val_rng, tiers, passthrough, at_floor)
+    )
     trainer = Trainer(config, train_set, val_set, demonstrations.fingerprint())
     if checkpoint is not None:
         trainer.resume(checkpoint)
