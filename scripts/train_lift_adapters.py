@@ -11,8 +11,10 @@
 | `tear_lift_physical_per_channel` | `physical`, `--tiers=per_channel` (ours; screened at 1000 steps in docs/results.md "Why TeAR harms in world (b), measured"; not shipped) |
 | `dr_tear_lift` | `randomized`: DR-TeAR, a random capacity-curve triple per sample (64 triples, seed 0) |
 | `tear_lift_no_telemetry` | `nominal`, `--adapter.telemetry_inputs=false`: the no-telemetry baseline |
+| `tear_lift_motion` | `physical`, `--targets.heat=motion --targets.at_floor=pass --tiers=per_channel --adapter.token_telemetry=severity` (ours: the capacity a step's motion sees on the twin, learnt; docs/results.md "Why the adapter amplifies under heat alone") |
+| `tear_lift_nominal_severity` | `nominal`, `--targets.at_floor=pass --tiers=per_channel --adapter.token_telemetry=severity` (the same training fixes with the paper's targets; not shipped) |
 
-All but the two `_per_channel` ones use the paper's four tiers (`--tiers=paper`).
+All but the `_per_channel`, `_motion` and `_severity` ones use the paper's four tiers (`--tiers=paper`) and tokens.
 
 Each is `lerobot-tear train` (`lerobot_tear.training.train`) with d_model 32, 2 layers, 4 heads, ffn 64 (like
 the demo adapter, checkpoints/tear_lift_demo), the recipe's other defaults (batch 256, lr 5e-4 cosine, seed
@@ -45,6 +47,7 @@ class Recipe:
     targets: TargetsConfig
     telemetry_inputs: bool = True
     tiers: str = "paper"
+    token_telemetry: str = "raw"
     shipped: bool = True
     """Trained by default into checkpoints/; a recipe that is not is trained only with `--only`."""
 
@@ -56,6 +59,12 @@ ADAPTERS: dict[str, Recipe] = {
     "tear_lift_physical_per_channel": Recipe(PhysicalTargets(), tiers="per_channel", shipped=False),
     "dr_tear_lift": Recipe(RandomizedTargets()),
     "tear_lift_no_telemetry": Recipe(NominalTargets(), telemetry_inputs=False),
+    "tear_lift_motion": Recipe(
+        PhysicalTargets(heat="motion", at_floor="pass"), tiers="per_channel", token_telemetry="severity"
+    ),
+    "tear_lift_nominal_severity": Recipe(
+        NominalTargets(at_floor="pass"), tiers="per_channel", token_telemetry="severity", shipped=False
+    ),
 }
 
 
@@ -67,7 +76,12 @@ def train_adapter(name: str, root: Path, steps: int, work_dir: Path, out: Path) 
         targets=recipe.targets,
         tiers=recipe.tiers,
         adapter=AdapterOptions(
-            d_model=32, n_layers=2, n_heads=4, ffn_dim=64, telemetry_inputs=recipe.telemetry_inputs
+            d_model=32,
+            n_layers=2,
+            n_heads=4,
+            ffn_dim=64,
+            telemetry_inputs=recipe.telemetry_inputs,
+            token_telemetry=recipe.token_telemetry,
         ),
         steps=steps,
         output_dir=work_dir / name,

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from lerobot_tear.degradation import CapacityModel, Kinky, compensation_target, supervision_capacity
-from lerobot_tear.degradation.physical import PHYSICAL_FLOOR, physical_capacity_model
+from lerobot_tear.degradation.physical import PHYSICAL_FLOOR, motion_capacity_model, physical_capacity_model
 from lerobot_tear.servo.control_table import BY_NAME, CURRENT_LSB_A
 from lerobot_tear.servo.effects import EffectSet
 from lerobot_tear.servo.variant import load_variant
@@ -180,3 +180,20 @@ def test_at_the_protection_current_a_larger_command_buys_no_torque_in_the_servo_
     small, large = (_held_torque(spec, 25.0, 5.0, error, register) for error in (300, 1000))
     assert large == pytest.approx(small, rel=1e-9)
     assert MODEL.C(1.0) == PHYSICAL_FLOOR
+
+
+# --- the motion capacity model ----------------------------------------------------------------------------
+
+
+def test_the_motion_model_loses_nothing_to_heat_below_the_cut_and_keeps_the_supply_and_current_curves():
+    motion = motion_capacity_model(C001)
+    assert motion.T([25.0, 62.0, 69.0]).tolist() == [1.0, 1.0, 1.0]
+    assert motion.T([70.0, 80.0]).tolist() == [PHYSICAL_FLOOR, PHYSICAL_FLOOR]  # the overheat cut
+    readings = np.array([0.0, 0.5, 0.8, 0.9, 1.0])
+    np.testing.assert_array_equal(motion.C(readings), MODEL.C(readings))
+    np.testing.assert_array_equal(motion.V(readings), MODEL.V(readings))
+
+
+def test_with_the_overheat_cut_disarmed_the_motion_model_keeps_full_capacity_when_hot():
+    disarmed = dataclasses.replace(C001, register_values={**C001.register_values, "Unloading_Condition": 0})
+    assert motion_capacity_model(disarmed).T([62.0, 80.0, 110.0]).tolist() == [1.0, 1.0, 1.0]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import pytest
 import torch
@@ -277,3 +278,21 @@ def test_a_failed_compilation_keeps_the_eager_deployed_path(pair, monkeypatch):
         assert not adapter.compile_for_deployment()
     with torch.inference_mode():
         torch.testing.assert_close(adapter(*inputs(1)), reference.eval()(*inputs(1)), **TOLERANCE)
+
+
+def test_an_adapter_with_severity_tokens_matches_the_reference_in_training_and_deployment():
+    adapter = TeARAdapter(
+        state_dim=STATE_DIM, action_dim=ACTION_DIM, passthrough_indices=(5,), token_telemetry="severity"
+    )
+    randomise(adapter, seed=3)
+    reference = TeARReference.from_adapter(adapter)
+    state, action, telemetry = inputs(16)
+    raw = TeARAdapter(config=dataclasses.replace(adapter.config, token_telemetry="raw"))
+    raw.load_state_dict(adapter.state_dict())
+    for mode in ("train", "eval"):
+        for module in (adapter, reference, raw):
+            module.train(mode == "train")
+        with torch.no_grad():
+            output = adapter(state, action, telemetry)
+            torch.testing.assert_close(output, reference(state, action, telemetry), **TOLERANCE)
+            assert not torch.allclose(output, raw(state, action, telemetry))  # the tokens do differ

@@ -253,3 +253,18 @@ def paper_gate(telemetry: np.ndarray) -> np.ndarray:
 @given(telemetry=telemetry_arrays(8))
 def test_gate_follows_the_paper_formula(telemetry):
     np.testing.assert_allclose(SMOOTHSTEP_GATE(telemetry).numpy(), paper_gate(telemetry.numpy()), atol=1e-6)
+
+
+def test_severity_coordinates_are_0_at_each_gate_onset_and_1_at_its_full_corner():
+    gate = TelemetryGate.from_config(TeARConfig(state_dim=12, action_dim=6))
+    readings = torch.tensor([[42.0, 0.60, 0.90], [55.0, 1.00, 0.50], [62.0, 0.10, 1.00]])
+    expected = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [20 / 13, -1.25, -0.25]])
+    torch.testing.assert_close(gate.coordinates(readings), expected)
+
+
+def test_a_checkpoint_config_without_token_telemetry_loads_as_the_papers_raw_tokens():
+    data = TeARConfig(state_dim=12, action_dim=6).to_dict()
+    del data["token_telemetry"]
+    assert TeARConfig.from_dict(data).token_telemetry == "raw"
+    with pytest.raises(ValueError, match="token_telemetry"):
+        TeARConfig(state_dim=12, action_dim=6, token_telemetry="scaled")

@@ -19,6 +19,7 @@ from lerobot_tear.training.targets import (
     PhysicalTargets,
     RandomizedTargets,
     augment_by_tier,
+    supervision_target,
 )
 
 from . import FPS, smooth_demonstrations
@@ -175,3 +176,41 @@ def test_the_same_generator_seed_gives_the_same_samples(demos):
 def test_a_targets_choice_describes_itself_for_the_report():
     assert RandomizedTargets().describe() == {"type": "randomized", "n_curves": 64, "seed": 0}
     assert NominalTargets().describe() == {"type": "nominal"}
+
+
+def test_at_the_overheat_cut_pass_targets_ask_for_the_command_and_invert_targets_for_the_largest_correction():
+    """The STS3215 switches torque off at Max_Temperature_Limit (70 °C): no command moves it there."""
+    model = physical_capacity_model(load_variant("sts3215_c001"))
+    action = np.full((2, 6), 0.2)
+    telemetry = np.tile([[[69.0, 0.1, 1.0]], [[70.0, 0.1, 1.0]]], (1, 6, 1))  # 69 °C, then the cut
+
+    inverted = supervision_target(action, telemetry, model, (GRIPPER,), at_floor="invert")
+    passed = supervision_target(action, telemetry, model, (GRIPPER,), at_floor="pass")
+
+    below_cut = 0.2 / model.T(69.0)
+    np.testing.assert_allclose(inverted[0, ARM], below_cut)
+    np.testing.assert_allclose(passed[0, ARM], below_cut)  # below the cut the two agree
+    np.testing.assert_allclose(inverted[1, ARM], 1.0)  # 0.2 / 0.05, clipped
+    np.testing.assert_allclose(passed[1, ARM], 0.2)
+    with pytest.raises(ValueError, match="at_floor"):
+        supervision_target(action, telemetry, model, (GRIPPER,), at_floor="skip")
+
+
+def test_the_trainer_builds_its_targets_with_the_configured_at_floor(demos):
+    targets = PhysicalTargets(at_floor="pass")
+    samples = augment_by_tier(
+        demos, targets.capacity_models(), np.random.default_rng(0), passthrough_indices=(GRIPPER,), at_floor="pass"
+    )
+    cut = samples.telemetry[..., 0] >= 70.0
+    assert cut[:, ARM].any()
+    np.testing.assert_array_equal(samples.target[cut], samples.action[cut])
+
+
+def test_motion_targets_ask_for_no_correction_under_heat_alone_and_for_the_supply_ratio_under_sag():
+    (model,) = PhysicalTargets(heat="motion").capacity_models()
+    action = np.full((3, 6), 0.2)
+    telemetry = np.tile([[[62.0, 0.1, 1.0]], [[62.0, 0.1, 0.8]], [[30.0, 0.3, 0.72]]], (1, 6, 1))
+    target = supervision_target(action, telemetry, model, (GRIPPER,))
+    np.testing.assert_allclose(target[:, ARM], [[0.2] * 5, [0.2 / 0.8] * 5, [0.2 / 0.72] * 5])
+    with pytest.raises(ValueError, match="heat"):
+        PhysicalTargets(heat="none")
