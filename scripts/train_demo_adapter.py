@@ -6,8 +6,12 @@
 1. Records `episodes` scripted-expert lift episodes on the cool 5 V twin with `lerobot-tear demos` (seeds
    1000, 1001, ...; the demo's trials use seeds from 0, so the adapter never saw their cube placements): a
    LeRobot dataset whose `observation.state` and `action` are the demonstrations.
-2. Trains with the project's training (`lerobot-tear train`), the paper's recipe (nominal-curve targets,
-   severity tiers), a small adapter so the checkpoint stays a few hundred KB.
+2. Trains with the project's training (`lerobot-tear train`) the recipe `MOTION` of checkpoints/tear_lift_motion
+   (`lerobot_tear.training.recipes`): the servo model's capacity with heat costing nothing below the overheat
+   cut (what a step's motion loses on the twin), no correction asked at the cut, per-channel tiers,
+   severity-coordinate tokens, deployed with the reach it was trained with (γmax 0.5); a small adapter so the
+   checkpoint stays a few hundred KB. `--recipe=paper` trains the paper's (nominal-curve targets, its four
+   tiers, raw tokens, γmax 0.75 deployed), the demo adapter shipped before.
 3. Copies the trained adapter folder to `--out`.
 """
 
@@ -19,8 +23,8 @@ from pathlib import Path
 
 from lerobot_tear.envs.demos import DemosConfig, ensure_demos
 from lerobot_tear.paths import CHECKPOINTS
-from lerobot_tear.training.config import AdapterOptions, TrainConfig
 from lerobot_tear.training.data import DatasetSource
+from lerobot_tear.training.recipes import MOTION, PAPER
 from lerobot_tear.training.trainer import ADAPTER_DIR, train
 
 
@@ -32,18 +36,18 @@ def main() -> None:
     parser.add_argument("--first_seed", type=int, default=1000)
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--d_model", type=int, default=32)
+    parser.add_argument("--recipe", choices=["motion", "paper"], default="motion")
     parser.add_argument("--work_dir", type=Path, default=Path("outputs/train/tear_lift_demo"))
     parser.add_argument("--out", type=Path, default=CHECKPOINTS / "tear_lift_demo")
     args = parser.parse_args()
     args.work_dir.mkdir(parents=True, exist_ok=True)
     demos = args.work_dir / "demos"
     ensure_demos(demos, args.episodes, args.first_seed)
-    adapter = AdapterOptions(d_model=args.d_model, n_layers=2, n_heads=4, ffn_dim=2 * args.d_model)
-    config = TrainConfig(
-        dataset=DatasetSource(DemosConfig.repo_id, demos),
-        steps=args.steps,
-        adapter=adapter,
-        output_dir=args.work_dir / "run",
+    config = {"motion": MOTION, "paper": PAPER}[args.recipe].train_config(
+        DatasetSource(DemosConfig.repo_id, demos),
+        args.steps,
+        args.work_dir / "run",
+        d_model=args.d_model,
         save_freq=args.steps,
         val_freq=max(1, args.steps // 5),
     )

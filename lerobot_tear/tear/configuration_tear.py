@@ -61,10 +61,10 @@ class TeARConfig:
         token_telemetry: What each (a_j, ·, ·, ·) token carries of its telemetry. "raw" (the paper's token,
             T in °C, C and V as ratios) or "severity" (ours): each channel's gate coordinate
             s_c(x_c − b_c)/w_c (the paper's normalized severity, eq. gate, unclipped), 0 at the gate's onset
-            and 1 where it is fully open. Raw °C (≈ 40-75) outweighs C, V and a (≈ 0-1) ~50× in the
-            token, and the pre-LayerNorm then makes it nearly scale-free: a small adapter cannot tell 62 °C
-            from 72 °C, nor heat alone from heat with a sagging supply (docs/results.md, "Why the adapter
-            amplifies under heat alone"). Checkpoints without the key are "raw".
+            and 1 where it is fully open. Raw °C (≈ 40-75) is tens of times the size of C, V and a
+            (≈ 0-1) in the token, and the pre-LayerNorm then normalises that size away: a small adapter
+            cannot tell 62 °C from 72 °C, nor heat alone from heat with a sagging supply (docs/results.md,
+            "Why the adapter amplifies under heat alone"). Checkpoints without the key are "raw".
         telemetry_inputs: False builds the no-telemetry baseline (TRANSIC-style residual): every token
             sees `nominal_telemetry` instead of the reading, and the gate is always open, since without
             telemetry the adapter cannot know when the arm is nominal.
