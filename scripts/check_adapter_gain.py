@@ -20,7 +20,13 @@ import torch
 from lerobot_tear.tear.modeling_tear import TeARAdapter
 from lerobot_tear.training.data import from_lerobot_dataset
 from lerobot_tear.training.gain_check import gain_check
-from lerobot_tear.training.targets import FLOOR_TARGETS, FileTargets, NominalTargets, PhysicalTargets, RandomizedTargets
+from lerobot_tear.training.targets import (
+    FLOOR_TARGETS,
+    FileTargets,
+    NominalTargets,
+    PhysicalTargets,
+    RandomizedTargets,
+)
 
 NAMED_TARGETS = {
     "nominal": NominalTargets,
@@ -40,23 +46,35 @@ def reading(text: str) -> tuple[float, float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("adapters", type=Path, nargs="+", help="adapter folders (`lerobot-tear train` output)")
-    parser.add_argument("--targets", default="nominal", help="nominal, physical, randomized or a capacity .json")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "adapters", type=Path, nargs="+", help="adapter folders (`lerobot-tear train` output)"
+    )
+    parser.add_argument(
+        "--targets", default="nominal", help="nominal, physical, randomized or a capacity .json"
+    )
     parser.add_argument("--at_floor", choices=FLOOR_TARGETS, default="invert")
     parser.add_argument("--readings", type=reading, nargs="+", default=[reading(r) for r in DEFAULT_READINGS])
     parser.add_argument("--dataset_root", type=Path, default=Path("outputs/data/so101_lift"))
     parser.add_argument("--frames", type=int, default=2000)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    targets = NAMED_TARGETS[args.targets]() if args.targets in NAMED_TARGETS else FileTargets(Path(args.targets))
+    targets = (
+        NAMED_TARGETS[args.targets]() if args.targets in NAMED_TARGETS else FileTargets(Path(args.targets))
+    )
     models = targets.capacity_models()
     demos = from_lerobot_dataset("local/so101_lift", args.dataset_root)
     print(f"targets {args.targets}; {min(args.frames, len(demos))} frames of {demos.source}")
-    print("| adapter | T, C, V | gate | target a*/a | a_f/a | a_f/a (training bound) |\n|---|---|---|---|---|---|")
+    print(
+        "| adapter | T, C, V | gate | target a*/a | a_f/a | a_f/a (training bound) |\n|---|---|---|---|---|---|"
+    )
     for path in args.adapters:
         adapter = TeARAdapter.from_pretrained(path)
-        for r in gain_check(adapter, demos, models, args.readings, frames=args.frames, at_floor=args.at_floor):
+        for r in gain_check(
+            adapter, demos, models, args.readings, frames=args.frames, at_floor=args.at_floor
+        ):
             T, C, V = r.telemetry
             print(
                 f"| {path.name} | {T:g}, {C:g}, {V:g} | {r.gate:.2f} | {r.target_gain:.2f} | "

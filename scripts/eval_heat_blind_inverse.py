@@ -19,22 +19,13 @@ from pathlib import Path
 
 import torch
 
-from lerobot_tear.degradation.curves import CapacityModel, Kinky
-from lerobot_tear.degradation.physical import PHYSICAL_FLOOR, physical_capacity_model
+from lerobot_tear.degradation.physical import motion_capacity_model
 from lerobot_tear.evaluation.conditions import STRESSED
 from lerobot_tear.evaluation.episodes import EvalWorld, copies, make_base, run_episodes
 from lerobot_tear.evaluation.statistics import paired_gain
 from lerobot_tear.servo.variant import load_variant
 from lerobot_tear.tear.baselines import SO101_PASSTHROUGH, AssumedInverseRectifier
 from lerobot_tear.tear.rectifier import GuardedRectifier
-
-
-def heat_blind_capacity(variant: str) -> CapacityModel:
-    """`physical_capacity_model(variant)` with ρ_T = 1 below Max_Temperature_Limit and the floor from it on."""
-    physical = physical_capacity_model(load_variant(variant))
-    cut = float(load_variant(variant).register_values.get("Max_Temperature_Limit", 70))
-    temperature = Kinky(breakpoints=(cut - 1.0, cut), values=(1.0, PHYSICAL_FLOOR), min_cap=PHYSICAL_FLOOR)
-    return CapacityModel(T=temperature, C=physical.C, V=physical.V)
 
 
 def main() -> None:
@@ -50,7 +41,7 @@ def main() -> None:
     parser.add_argument("--variant", default="sts3215_c001")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    model = heat_blind_capacity(args.variant)
+    model = motion_capacity_model(load_variant(args.variant))
     all_base: list[bool] = []
     all_inverse: list[bool] = []
     print("| condition | base | heat-blind inverse |\n|---|---|---|")

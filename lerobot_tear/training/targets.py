@@ -47,7 +47,6 @@ from lerobot_tear.servo.variant import DEFAULT_VARIANT, load_variant
 from lerobot_tear.tear.action_space import GRIPPER_INDEX
 from lerobot_tear.training.data import Demonstrations, TrainingInputError
 
-
 FLOOR_TARGETS: Final[tuple[str, ...]] = ("invert", "pass")
 """What the target asks for where a channel is at its capacity floor (`--targets.at_floor`)."""
 

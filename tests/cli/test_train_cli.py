@@ -63,7 +63,7 @@ def test_train_then_stop_then_resume_gives_the_adapter_of_an_uninterrupted_run(d
     )
     assert f"Adapter: {out / 'adapter'}" in printed
     report = json.loads((out / "training_report.json").read_text())
-    assert report["degradation_model"] == {"type": "randomized", "n_curves": 4, "seed": 0}
+    assert report["degradation_model"] == {"type": "randomized", "at_floor": "invert", "n_curves": 4, "seed": 0}
     assert TeARAdapter.from_pretrained(out / "adapter").config.d_model == 16
     uninterrupted = load_file(out / "adapter" / "model.safetensors")
 

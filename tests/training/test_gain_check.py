@@ -18,7 +18,9 @@ def demos() -> Demonstrations:
     """Steps of ±0.2 on every joint (no clipping at ±1 under any target below)."""
     rng = np.random.default_rng(0)
     action = rng.choice([-0.2, 0.2], size=(200, 6))
-    return Demonstrations(rng.normal(size=(200, 12)), action, np.repeat(np.arange(4), 50), "synthetic", "sts3215_c001")
+    return Demonstrations(
+        rng.normal(size=(200, 12)), action, np.repeat(np.arange(4), 50), "synthetic", "sts3215_c001"
+    )
 
 
 def adapter_with_gain_logit(tanh_u: float) -> TeARAdapter:
@@ -43,7 +45,9 @@ def test_the_gain_is_one_plus_gamma_max_times_tanh_u_with_each_bound(demos):
 
     assert hot.adapter_gain == pytest.approx(1 + 0.75 * 0.5, abs=1e-6)  # γmax_deploy 0.75
     assert hot.adapter_gain_train_bound == pytest.approx(1 + 0.50 * 0.5, abs=1e-6)  # γmax_train 0.50
-    assert cool.gate == 0.0 and cool.adapter_gain == pytest.approx(1.0, abs=1e-6)  # closed gate: passed through
+    assert cool.gate == 0.0 and cool.adapter_gain == pytest.approx(
+        1.0, abs=1e-6
+    )  # closed gate: passed through
 
 
 def test_the_check_refuses_commands_too_small_to_read_a_gain_from(demos):

@@ -174,8 +174,9 @@ def test_the_same_generator_seed_gives_the_same_samples(demos):
 
 
 def test_a_targets_choice_describes_itself_for_the_report():
-    assert RandomizedTargets().describe() == {"type": "randomized", "n_curves": 64, "seed": 0}
-    assert NominalTargets().describe() == {"type": "nominal"}
+    expected = {"type": "randomized", "at_floor": "invert", "n_curves": 64, "seed": 0}
+    assert RandomizedTargets().describe() == expected
+    assert NominalTargets().describe() == {"type": "nominal", "at_floor": "invert"}
 
 
 def test_at_the_overheat_cut_pass_targets_ask_for_the_command_and_invert_targets_for_the_largest_correction():

@@ -143,7 +143,7 @@ def test_a_run_writes_checkpoints_the_last_link_the_final_adapter_and_a_report(d
     saved = json.loads((out / "training_report.json").read_text())
     assert saved["steps"] == report.steps == 20
     assert saved["parameter_count"] == adapter.num_parameters()
-    assert saved["degradation_model"] == {"type": "randomized", "n_curves": 64, "seed": 0}
+    assert saved["degradation_model"] == {"type": "randomized", "at_floor": "invert", "n_curves": 64, "seed": 0}
     assert "local/so101_demos" in saved["data_source"] and saved["servo_variant"] == "sts3215_c001"
     assert (saved["train_episodes"], saved["val_episodes"], saved["train_samples"]) == (5, 1, 4 * 5 * 40)
     assert [step for step, _ in saved["val_history"]] == [5, 10, 15, 20]
