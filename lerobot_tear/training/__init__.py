@@ -5,7 +5,8 @@
 
 Modules: `data` (LeRobot datasets and telemetry logs → adapter inputs), `targets` (capacity-model choice and
 tier augmentation), `config` (`TrainConfig`), `trainer` (the loop, loss and report), `checkpoint` (resumable
-checkpoints). The command line is `lerobot-tear train` (`lerobot_tear.cli.train`).
+checkpoints), `recipes` (the shipped adapters' named recipes), `gain_check` (an adapter's gain against its
+targets' at chosen telemetry, offline). The command line is `lerobot-tear train` (`lerobot_tear.cli.train`).
 """
 
 from lerobot_tear.training.config import AdapterOptions, TrainConfig
