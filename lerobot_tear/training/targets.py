@@ -59,6 +59,10 @@ class TargetsConfig(draccus.ChoiceRegistry, abc.ABC):
     # clip(a/ρ_min)) or pass (ours: the demonstration command, no correction).
     at_floor: str = "invert"
 
+    def __post_init__(self) -> None:
+        if self.at_floor not in FLOOR_TARGETS:
+            raise ValueError(f"--targets.at_floor={self.at_floor!r} is not one of {list(FLOOR_TARGETS)}")
+
     @abc.abstractmethod
     def capacity_models(self) -> list[CapacityModel]:
         """The models samples are assigned to, uniformly at random (a single model: every sample)."""
@@ -101,6 +105,7 @@ class PhysicalTargets(TargetsConfig):
     heat: str = "torque"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.effect_modules:
             load_effect_modules(self.effect_modules)
         load_variant(self.variant)  # an unknown variant fails here, listing the available ones
@@ -124,6 +129,7 @@ class FileTargets(TargetsConfig):
     path: Path | None = None
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.path is None:
             raise ValueError("--targets.type=file needs --targets.path=<calibrated capacity model .json>")
 
@@ -147,6 +153,7 @@ class RandomizedTargets(TargetsConfig):
     seed: int = DR_SEED
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.n_curves < 1:
             raise ValueError(f"--targets.n_curves must be at least 1, got {self.n_curves}")
 

@@ -195,6 +195,9 @@ def test_at_the_overheat_cut_pass_targets_ask_for_the_command_and_invert_targets
     np.testing.assert_allclose(passed[1, ARM], 0.2)
     with pytest.raises(ValueError, match="at_floor"):
         supervision_target(action, telemetry, model, (GRIPPER,), at_floor="skip")
+    for choice in (NominalTargets, PhysicalTargets, RandomizedTargets):  # refused at the flag, before any data
+        with pytest.raises(ValueError, match=r"--targets.at_floor='skip' is not one of \['invert', 'pass'\]"):
+            choice(at_floor="skip")
 
 
 def test_the_trainer_builds_its_targets_with_the_configured_at_floor(demos):
