@@ -30,7 +30,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -46,11 +45,10 @@ from lerobot_tear.gap import align, diagnose
 from lerobot_tear.gap.candidates import Candidate, candidates as all_candidates, per_joint, profile_of
 from lerobot_tear.gap.data import CHANNELS, LSB, GapData
 from lerobot_tear.gap.fit import Fit, effective_samples, fit
-from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone
+from lerobot_tear.gap.replay import FREE_RUN_CHANNELS, FreeRun, Replayer, clone, model_key
 from lerobot_tear.gap.score import PROTECTION_BITS, SCORED_CHANNELS, Scores, score
 from lerobot_tear.gap.split import Block, Split, split_data
 from lerobot_tear.gap.statics import STATIC_CHANNELS, HoldBalance
-from lerobot_tear.servo.calibrated import servo_model_to_dict
 from lerobot_tear.servo.effects import LIBRARY_ORDER
 from lerobot_tear.servo.model import ServoModel
 
@@ -342,9 +340,7 @@ class Analysis:
     # --- replay with caches --------------------------------------------------------------------------------------
     @staticmethod
     def _key(model: ServoModel) -> str:
-        return json.dumps(servo_model_to_dict(model)["effects"]) + json.dumps(
-            {k: v["value"] for k, v in servo_model_to_dict(model)["parameters"].items()}
-        )
+        return model_key(model)
 
     def _free_run(self, model: ServoModel, blocks: list[Block]) -> FreeRun:
         """`model`'s free run over `blocks`, from the cache of each block's prediction: the blocks not replayed yet

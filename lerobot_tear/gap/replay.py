@@ -18,6 +18,7 @@ teacher-forced one K leading entries of the same array arithmetic.
 from __future__ import annotations
 
 import atexit
+import json
 import multiprocessing
 from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -29,7 +30,7 @@ from lerobot_tear.gap.data import GapData
 from lerobot_tear.gap.split import Block
 from lerobot_tear.servo.calibrated import servo_model_from_dict, servo_model_to_dict
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
-from lerobot_tear.servo.replay import teacher_forced
+from lerobot_tear.servo.replay import teacher_forced, winding_above_case
 from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.replay import free_running
 from lerobot_tear.sim.twin import TwinConfig
@@ -39,6 +40,8 @@ FREE_RUN_CHANNELS = ("pos", "vel", "load", "current", "voltage", "status")
 TEACHER_FORCED_CHANNELS = ("current", "voltage", "temperature")
 SETTLE_S = 0.3
 """Seconds after a free-running block's restart that are not scored."""
+WINDING_CACHE = 8
+"""Models whose winding-above-case estimate a `Replayer` keeps (an array the size of the log each)."""
 
 
 _POOLS: dict[int, ProcessPoolExecutor] = {}
@@ -59,6 +62,12 @@ def worker_pool(workers: int) -> Executor | None:
 def clone(model: ServoModel) -> ServoModel:
     """An independent copy of `model` (effects, settings, every parameter and its provenance)."""
     return servo_model_from_dict(servo_model_to_dict(model))
+
+
+def model_key(model: ServoModel) -> str:
+    """A key that is equal for two models with the same effects and parameter values (what the caches use)."""
+    described = servo_model_to_dict(model)
+    return json.dumps(described["effects"]) + json.dumps({k: v["value"] for k, v in described["parameters"].items()})
 
 
 @dataclass(frozen=True)
@@ -109,6 +118,7 @@ class Replayer:
         self.env_seconds = 0.0
         """Simulated seconds of free-running replay so far, summed over environments (the cost of the analysis)."""
         self._episode_logs: dict = {}
+        self._winding: dict[str, np.ndarray] = {}
 
     @property
     def period_s(self) -> float:
@@ -174,11 +184,26 @@ class Replayer:
             candidates=None if candidates is None else np.asarray(candidates, dtype=float),
             noise_seeds=np.array([b.index for b in blocks]),
             period_s=self.period_s,
+            start_winding_c=self.start_winding(model, blocks),
         )  # fmt: skip
         channels = {c: prediction[c] if candidates is not None else prediction[c][None] for c in FREE_RUN_CHANNELS}
         diverged = np.asarray(prediction.diverged).reshape(k, len(blocks))
         offset = np.concatenate([np.arange(len(b)) for b in blocks])
         return FreeRun(rows, block, offset >= self.settle_rows, channels, diverged)
+
+    def start_winding(self, model: ServoModel, blocks: Sequence[Block]) -> np.ndarray:
+        """[blocks, joints] the winding temperature [°C] each block restarts from: its first row's case reading plus
+        the winding's excess over the case under `model`'s thermal network driven by the measured currents over
+        the whole episode (`winding_above_case`; a sub-log of blocks would restart the network at every block).
+        K candidates of one free run share their base model's: a free-running candidate's values do not reach the
+        thermal network (the effects that do are screened teacher-forced)."""
+        key = model_key(model)
+        if key not in self._winding:
+            if len(self._winding) >= WINDING_CACHE:
+                self._winding.pop(next(iter(self._winding)))
+            self._winding[key] = winding_above_case(self.data.log, model, conditions=self.conditions)
+        starts = np.array([b.start for b in blocks])
+        return self.data.channel("temperature")[starts] + self._winding[key][starts]
 
     def teacher_forced(
         self, model: ServoModel, vector: ParameterVector | None = None, candidates: np.ndarray | None = None,

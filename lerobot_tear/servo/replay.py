@@ -70,6 +70,8 @@ class Prediction:
     channels: dict[str, np.ndarray]
     winding_c: np.ndarray | None = None
     """The model's estimate of the (unmeasured) winding temperature, when the thermal channel ran."""
+    case_c: np.ndarray | None = None
+    """The model's estimate of the case temperature (before any sensing effect), when the thermal channel ran."""
     restart: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     """Rows where a free-running segment started from the measured state (not a prediction)."""
     diverged: np.ndarray | None = None
@@ -138,7 +140,20 @@ def teacher_forced(
         out["voltage"] = np.asarray(readings.voltage_v)
     if "temperature" in channels:
         out["temperature"] = np.asarray(readings.temperature_c)
-    return Prediction(inputs.time_s, out, winding_c=winding)
+    return Prediction(inputs.time_s, out, winding_c=winding, case_c=case)
+
+
+def winding_above_case(log: Any, model: ServoModel, *, conditions: OperatingConditions | None = None) -> np.ndarray:
+    """[(K,) n_rows, n_joints] how much warmer than its case each winding is [K], row by row: the thermal network
+    driven by the measured currents (`teacher_forced`'s thermal channel, each episode from its first reading).
+
+    A log reads only the case (Present_Temperature). A replay restarted from a logged row needs the winding too,
+    and it runs kelvins above the case while the motor works: up to 8 K at shoulder_lift in the 5 V
+    identification session, where started at the case's reading the restarted motor has a copper resistance
+    and torque constant that are too cool (a free-running fit then made the torque constant's temperature
+    coefficient twice its true value to make up for it)."""
+    prediction = teacher_forced(log, model, ("temperature",), conditions=conditions)
+    return np.nan_to_num(np.asarray(prediction.winding_c) - np.asarray(prediction.case_c))
 
 
 def _conditions(log: Any, model: ServoModel, conditions: OperatingConditions | None) -> tuple[float, float]:

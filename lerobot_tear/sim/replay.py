@@ -1,7 +1,8 @@
 """Free-running replay: a telemetry log's goal positions played through the twin and its servo model.
 
 The log is cut into segments (`segment_s`, never across an episode boundary), each started from the logged
-state of its first row (joint angles, speeds, temperatures, the side of any backlash its duty drives) and
+state of its first row (joint angles, speeds, the case's temperature and the winding's above it that the model's
+thermal network gives from the logged currents, the side of any backlash its duty drives) and
 run as one environment of a batched twin, so an hour of 30 Hz data is a few dozen environments stepping
 together (and `workers` processes split them). Each segment then follows only the logged goals: what it predicts for every later row is the
 model's own. Predictions use the log's channel names and units (LeRobot positions through the arm's
@@ -31,7 +32,7 @@ from lerobot_tear.servo.calibrated import servo_model_from_dict, servo_model_to_
 from lerobot_tear.servo.control_table import CURRENT_LSB_A, LOAD_LSB, STEPS_PER_REV, VOLTAGE_LSB_V, duty_from_load
 from lerobot_tear.servo.effect import effect_modules_of, load_effect_modules
 from lerobot_tear.servo.model import ENCODER_ZERO, STEPS_PER_RAD, ServoModel
-from lerobot_tear.servo.replay import Prediction
+from lerobot_tear.servo.replay import Prediction, winding_above_case
 from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.twin import So101Twin, TwinConfig
 from lerobot_tear.so101 import JOINTS
@@ -48,7 +49,8 @@ class _Segments:
     goal_raw: np.ndarray  # [E, L, S] Goal_Position steps
     start_q: np.ndarray  # [E, S] rad
     start_qd: np.ndarray  # [E, S] rad/s
-    start_temperature: np.ndarray  # [E, S] °C
+    start_temperature: np.ndarray  # [E, S] °C, the case's (what Present_Temperature reads)
+    start_winding: np.ndarray  # [E, S] °C
     start_duty: np.ndarray  # [E, S] the model's duty, positive toward higher positions (NaN where no load is logged)
     period_s: np.ndarray  # [E] the log's control period (its mean row spacing within episodes)
     index: np.ndarray  # [E] its sensor-noise seed less the config's (default the segment's number in the log)
@@ -70,6 +72,7 @@ def free_running(
     executor: Executor | None = None,
     noise_seeds: np.ndarray | None = None,
     period_s: float | None = None,
+    start_winding_c: np.ndarray | None = None,
 ) -> Prediction:
     """Replay `log` (a `TelemetryLog`) free-running; see the module docstring.
 
@@ -90,6 +93,10 @@ def free_running(
             every time, so its prediction does not depend on what it was batched with.
         period_s: the control period the goals are written at (default: the log's mean row spacing within
             episodes); a caller replaying parts of one log gives the whole log's, for the same reason.
+        start_winding_c: [segments, joints] each segment's starting winding temperature [°C] (default: its
+            logged case temperature plus `winding_above_case` of the log at that row, the model's thermal network
+            driven by the logged currents). A caller replaying parts of one log gives the whole log's, since
+            the network's history is the episode's.
     """
     config = _config_for(log, config or TwinConfig())
     model = servo_model or config.servo_model()
@@ -98,6 +105,14 @@ def free_running(
         raise ValueError(f"period_s must be a positive number of seconds, got {period_s}")
     segments = _segments(log, codec, segment_s, period_s)
     n_segments = len(segments.first_row)
+    if start_winding_c is None:
+        excess = winding_above_case(log, model, conditions=config.conditions())[segments.first_row]
+        start_winding_c = segments.start_temperature + excess
+    start_winding_c = np.asarray(start_winding_c, dtype=float)
+    if start_winding_c.shape != segments.start_temperature.shape:
+        raise ValueError(f"start_winding_c must give one temperature per segment and joint, shape "
+                         f"{segments.start_temperature.shape}; got {start_winding_c.shape}")
+    segments = replace(segments, start_winding=start_winding_c)
     if noise_seeds is not None:
         noise_seeds = np.asarray(noise_seeds, dtype=int)
         if noise_seeds.shape != (n_segments,):
@@ -180,8 +195,9 @@ def _segments(log: Any, codec: So101Codec, segment_s: float, period_s: float | N
     start_q = joint_angles(log.channel("pos")[starts], codec)
     return _Segments(
         starts, lengths, padded, start_q, np.radians(log.channel("vel")[starts]), log.channel("temperature")[starts],
-        duty_from_load(log.channel("load")[starts]), np.full(len(starts), period), np.arange(len(starts)),
-    )
+        log.channel("temperature")[starts], duty_from_load(log.channel("load")[starts]), np.full(len(starts), period),
+        np.arange(len(starts)),
+    )  # fmt: skip
 
 
 def joint_angles(positions: np.ndarray, codec: So101Codec) -> np.ndarray:
@@ -227,7 +243,7 @@ def _run(
                                 "Min_Position_Limit": values.range_min, "Max_Position_Limit": values.range_max,
                                 "Phase": registers.get("Phase") & ~0x10, **lerobot_configuration(joint)})  # fmt: skip
         twin.set_joint_state(env, segments.start_q[env], segments.start_qd[env])
-        bank.set_temperatures(env, segments.start_temperature[env])
+        bank.set_temperatures(env, segments.start_temperature[env], segments.start_winding[env])
         bank.restore_logged(env, {"duty": segments.start_duty[env]})
         for registers in bank.tables_of(env):
             registers.set("Torque_Enable", 1)

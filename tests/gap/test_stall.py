@@ -68,8 +68,12 @@ def test_a_protection_missing_from_the_model_is_named_first_from_the_stalls(anal
     assert ratio(result, "load") < 0.5 and ratio(result, "current") < 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="round 2 also refits kt_derating to -0.0027 1/K (nominal -0.0012, the truth): "
-                                       "validation current, load, pos down 6.4 %, past the 5 % margin, on residuals "
-                                       "already within 2-7x the noise floor; a known false second name")
 def test_the_protection_is_the_only_effect_named_from_the_stalls(analysed):
-    assert named(analysed("-overload_protection")) == ["overload_protection"]
+    """Round 2 names nothing. It used to refit kt_derating to -0.0027 1/K (the truth -0.0012) and pass validation by
+    6.4 %: each free-running window restarted its windings at the case's reading, while after the stalls and the
+    fast motion they ran up to 8 K hotter, and a stronger derating made up for the too-cool motor. A restart now
+    takes the winding's excess from the thermal network driven by the measured currents (`winding_above_case`)."""
+    result = analysed("-overload_protection")
+    assert named(result) == ["overload_protection"]
+    (kt,) = (c for c in result["candidates"] if c["name"] == "kt_derating" and c["round"] == 2)
+    assert kt["screen"]["train_gain"] < 0.02  # it was 7.7 % before the fix; nothing left for it to explain
