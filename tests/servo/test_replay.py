@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
-from lerobot_tear.servo.replay import ReplayInputs, teacher_forced
+from lerobot_tear.servo.replay import ReplayInputs, teacher_forced, winding_above_case
 from lerobot_tear.servo.vector import ParameterVector
 
 ROWS, N = 300, 6
@@ -120,3 +120,14 @@ def test_the_motor_current_is_the_sensed_current_over_the_duty_where_the_duty_re
     current = motor_current_a(duty, sensed, predicted)
     np.testing.assert_allclose(current[:4], [0.5, 0.25, 0.05, 0.0])
     assert np.isnan(current[4])
+
+
+def test_a_winding_runs_above_its_case_by_its_joule_heat_times_the_resistance_between_them():
+    """What a free-running restart adds to the case's reading (`winding_above_case`): nothing at an episode's first
+    row, where the network starts from the reading, and P·R_winding→case once case and winding have settled."""
+    model = ServoModel("sts3215_c001", COLD)
+    r_winding_case = float(model.effects["thermal_coupling"].parameters()["r_winding_case_k_per_w"])
+    excess = winding_above_case(inputs(duty=0.5, current=0.25, temperature=30.0, dt=30.0), model)  # 2.5 h, i = 0.5 A
+    assert excess.shape == (ROWS, N)
+    np.testing.assert_allclose(excess[0], 0.0, atol=1e-9)
+    np.testing.assert_allclose(excess[-1], 0.5**2 * 2.676 * r_winding_case, rtol=1e-3)  # 3.35 K
