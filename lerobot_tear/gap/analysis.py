@@ -64,7 +64,8 @@ STATIC_ENGINE = "static_hold"
 """The engine of effects whose torque shows in a hold's load and current (`lerobot_tear.gap.statics`)."""
 LIKELIHOOD_CHANNELS = CHANNELS
 SHORTLIST_SHARE = 0.3
-"""Only candidates whose screening gain is at least this share of the best one's go on to validation."""
+"""Only candidates whose screening gain is at least this share of the best one's of the same engine go on to
+validation."""
 NOISE_FLOOR_LIMIT = 0.25
 """A channel whose self-replay NRMSE exceeds this (and `FLOOR_SHARE_OF_GAP` of the data's) is not reproducible
 by the replay itself."""
@@ -275,7 +276,10 @@ class Analysis:
         self._tf: dict[str, dict[str, np.ndarray]] = {}
         self._excitation: dict[Candidate, float] = {}
         self._hold_balance: HoldBalance | None = None
-        self._static: dict[str, dict[str, np.ndarray]] = {}
+        self._rest_balance: HoldBalance | None = None
+        self._static: dict[tuple[bool, str], dict[str, np.ndarray]] = {}
+        self._nested: set[tuple[str, str]] = set()
+        """(kept, alias): near-aliases that both passed validation, told apart by `_nesting_winner`."""
 
     # --- the run -----------------------------------------------------------------------------------------------
     def run(self) -> GapResult:
@@ -314,8 +318,9 @@ class Analysis:
         accepted, screens, validations = self._select(candidate_list, noise)
         not_testable |= self.failed
         self._step("test gap")
-        gap, test_predictions = self._test_gap(any(a.candidate.engine == STATIC_ENGINE for a in accepted),
-                                               any(_forced_channels(a.candidate) for a in accepted))  # fmt: skip
+        static = [a.candidate for a in accepted if a.candidate.engine == STATIC_ENGINE]
+        gap, test_predictions = self._test_gap(bool(static), any(_forced_channels(a.candidate) for a in accepted),
+                                               any(c.profile.rest_torque_free for c in static))  # fmt: skip
         unexplained = self._unexplained(noise, accepted)
         self._steps.close()
         cost = {"free_running_env_seconds": round(self.replayer.env_seconds, 1),
@@ -334,7 +339,7 @@ class Analysis:
         self.replayer = replace_data(self.replayer, data)
         self._free_runs.clear()
         self._tf.clear()
-        self._hold_balance = None
+        self._hold_balance = self._rest_balance = None
         self._static.clear()
 
     # --- replay with caches --------------------------------------------------------------------------------------
@@ -384,21 +389,32 @@ class Analysis:
             self._hold_balance = HoldBalance(self.data, self.replayer.twin)
         return self._hold_balance
 
-    def _static_prediction(self, model: ServoModel) -> dict[str, np.ndarray]:
-        key = self._key(model)
+    def _balance(self, rest: bool) -> HoldBalance:
+        """The static torque balance of the holds, with each joint's torque of rest fitted on the training holds
+        (`rest`, for an effect whose profile has `rest_torque_free`) or at the gears' back-driven edge."""
+        if not rest:
+            return self.hold_balance
+        if self._rest_balance is None:
+            self._rest_balance = HoldBalance(self.data, self.replayer.twin, rest_fitted_on=self.train_rows)
+        return self._rest_balance
+
+    def _static_prediction(self, model: ServoModel, rest: bool = False) -> dict[str, np.ndarray]:
+        key = (rest, self._key(model))
         if key not in self._static:
-            self._static[key] = self.hold_balance.predict(model)
+            self._static[key] = self._balance(rest).predict(model)
         return self._static[key]
 
     def _static_scores(self, model: ServoModel, blocks: list[Block], data: GapData | None = None, *,
-                       reach: ServoModel | None = None) -> Scores:  # fmt: skip
+                       reach: ServoModel | None = None, rest: bool = False) -> Scores:  # fmt: skip
         """Load and current of the held rows of `blocks` from the static torque balance (`lerobot_tear.gap.statics`),
-        on the rows whose pose offers `reach`'s payload its lever (the same rows for a before and an after)."""
+        on the rows whose pose offers `reach`'s payload its lever (the same rows for a before and an after), with
+        each joint's torque of rest fitted on the training holds with `rest`."""
         data = data or self.data
-        balance = self.hold_balance if data is self.data else HoldBalance(data, self.replayer.twin)
+        balance = (self._balance(rest) if data is self.data
+                   else HoldBalance(data, self.replayer.twin, rest_fitted_on=self.train_rows if rest else None))  # fmt: skip
         held = balance.reachable(reach or model)[:, None]
         restricted = replace(data, scored={c: m & held if c in STATIC_CHANNELS else m for c, m in data.scored.items()})
-        prediction = self._static_prediction(model) if data is self.data else balance.predict(model)
+        prediction = self._static_prediction(model, rest) if data is self.data else balance.predict(model)
         return score(restricted, blocks, teacher_forced=prediction, channels=STATIC_CHANNELS)
 
     # --- 2. conditions -------------------------------------------------------------------------------------------
@@ -595,9 +611,14 @@ class Analysis:
             screens += [(round_, s) for s in round_screens]
             ranked = sorted((s for s in round_screens if s.train_gain >= settings.screen_gain and s.delta_bic < 0),
                             key=lambda s: -s.train_gain)  # fmt: skip
-            if ranked:
-                floor = max(settings.screen_gain, SHORTLIST_SHARE * ranked[0].train_gain)
-                ranked = [s for s in ranked if s.train_gain >= floor]
+            # each engine's gains are shares of its own cost (the free run's, the teacher-forced or the static
+            # balance's), so a candidate is compared with the best of its engine: on the 20 min hold a free-running
+            # screen of gear_efficiency that failed validation (training gain 74 %) kept the static screen of
+            # kt_derating (20 %, the truth within 8 %) from validation
+            best: dict[str, float] = {}
+            for entry in ranked:
+                best.setdefault(entry.candidate.engine, entry.train_gain)
+            ranked = [s for s in ranked if s.train_gain >= max(settings.screen_gain, SHORTLIST_SHARE * best[s.candidate.engine])]
             shortlist = ranked[: settings.shortlist]
             refits = [self._guarded(s.candidate, lambda: self._refit(s, self._sigma_of(s.candidate))) for s in shortlist]
             # every shortlisted model's validation replay at once (side by side with --workers of 2 or more)
@@ -621,7 +642,7 @@ class Analysis:
             # besides its main one scores lower than an offset confined to that channel (a hidden supply sag cut
             # the voltage error 42 % and the current's and load's too, a voltage offset only the voltage's 38 %,
             # yet the offset's 38 % beat the sag's mean 30 %)
-            screen, validation = max(passing, key=lambda sv: sv[1].log_likelihood_gain)
+            screen, validation = self._nesting_winner(max(passing, key=lambda sv: sv[1].log_likelihood_gain), passing)
             candidate = screen.candidate
             alias_refits = {s.candidate: self._refit(s, self._sigma_of(s.candidate))
                             for s in self._unvalidated_aliases(candidate, round_screens, results)}
@@ -640,9 +661,62 @@ class Analysis:
                 pending.append(refinement)
         return accepted, screens, validations
 
+    def _nesting_winner(self, best: tuple[Screen, Validation],
+                        passing: list[tuple[Screen, Validation]]) -> tuple[Screen, Validation]:  # fmt: skip
+        """Of near-aliases that both pass validation, the one that leaves the other nothing to explain: `best` (by the
+        validation log-likelihood) gives way to a passing near-alias that still passes on top of it while `best` does
+        not pass on top of the alias. Each engine's log-likelihood is of its own prediction, so it cannot rank such
+        a pair: with copper's coefficient hidden on the 20 min hold, the torque constant's derating at its bound
+        (−0.003 1/K) mimicked copper's rise of the held duty and won by 0.071 to 0.029 nats/sample, and copper,
+        whose teacher-forced current per duty a torque constant cannot change, was named after it."""
+        screen, validation = best
+        for other, other_validation in passing:
+            a, b = screen.candidate.effect, other.candidate.effect
+            if a == b or (b not in profile_of(a).aliases and a not in profile_of(b).aliases):
+                continue
+            if not self._passes_on_top(other_validation, screen.candidate) and self._passes_on_top(validation, other.candidate):
+                logger.info("%s and %s both pass; %s is kept: %s does not pass on top of it, it passes on top of %s",
+                            a, b, b, a, a)  # fmt: skip
+                self._nested.add((b, a))
+                return other, other_validation
+        return best
+
+    def _passes_on_top(self, first: Validation, candidate: Candidate) -> bool:
+        """Whether `candidate`, screened, refitted and validated against the model `first` validated, passes."""
+        kept = self.model
+        self.model = first.model
+        try:
+            sigma = self._sigma_of(candidate)
+            screen = self._guarded(candidate, lambda: self._screen(candidate, sigma))
+            validation = None if screen is None or screen.fit is None and len(candidate.parameters) else (
+                self._guarded(candidate, lambda: self._validate(screen, sigma)))  # fmt: skip
+            return bool(validation is not None and validation.passed)
+        finally:
+            self.model = kept
+
     def _sigma_of(self, candidate: Candidate) -> np.ndarray:
-        """This round's likelihood σ for `candidate`: teacher-forced in `TF_CHANNELS` if it is screened so."""
+        """This round's likelihood σ for `candidate`: teacher-forced in `TF_CHANNELS` if it is screened so, and in
+        the held load and current from the rest-fitted torque balance for an effect whose profile has
+        `rest_torque_free` (weighed by the free run's error of a hold, whose load rests anywhere in the friction
+        band, the torque constant's derating cut the held load error by half and the training cost by 0.04 %)."""
+        if candidate.engine == STATIC_ENGINE and candidate.profile.rest_torque_free:
+            key = ("static_hold",)
+            if key not in self._round_sigma:
+                self._round_sigma[key] = self._static_sigma(self._round_sigma[()])
+            return self._round_sigma[key]
         return self._round_sigma[_forced_channels(candidate)]
+
+    def _static_sigma(self, sigma: np.ndarray) -> np.ndarray:
+        """`sigma` with its load and current replaced by the current model's residual scale in the rest-fitted
+        static torque balance of the training holds."""
+        scores = self._static_scores(self.model, self.split.blocks_of("train"), rest=True)
+        out = sigma.copy()
+        for channel in STATIC_CHANNELS:
+            c = SCORED_CHANNELS.index(channel)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rms = np.sqrt(scores.sq[0, ..., c].sum(axis=0) / scores.n[..., c].sum(axis=0))
+            out[:, c] = np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
+        return out
 
     def _guarded(self, candidate: Candidate, step: Callable[[], T]) -> T | None:
         """`step()` (a screen or validation of `candidate`); for an effect outside the library, an exception is
@@ -685,7 +759,9 @@ class Analysis:
         data = self.data
         if engine in ("teacher_forced", STATIC_ENGINE):
             static = engine == STATIC_ENGINE
-            rows = np.flatnonzero(self.train_rows & self.hold_balance.reachable(model) if static else self.train_rows)
+            rest = static and candidate.profile.rest_torque_free
+            balance = self._balance(rest)
+            rows = np.flatnonzero(self.train_rows & balance.reachable(model) if static else self.train_rows)
             if len(rows) > self.settings.max_tf_rows:
                 rows = rows[np.linspace(0, len(rows) - 1, self.settings.max_tf_rows).astype(int)]
 
@@ -716,7 +792,7 @@ class Analysis:
                                        for c in channels] or [np.zeros(0, dtype=int)])  # fmt: skip
 
             if static:
-                predict, at = self.hold_balance.predict, rows
+                predict, at = balance.predict, rows
             else:
                 predict, at = partial(self.replayer.teacher_forced, episodes=episodes), local
 
@@ -725,7 +801,7 @@ class Analysis:
                 prediction = predict(model, vector, values) if len(vector) else predict(model)
                 return residual_of(prediction, at)
 
-            current = self._static_prediction(self.model) if static else self._teacher_forced(self.model)
+            current = self._static_prediction(self.model, rest) if static else self._teacher_forced(self.model)
             return evaluate, residual_of(current, rows)[0], channels, rows_of()
 
         def residual_of_run(run: FreeRun, tf: dict[str, np.ndarray] | None) -> tuple[np.ndarray, np.ndarray]:
@@ -869,10 +945,11 @@ class Analysis:
         model, values, fitted = refit or self._refit(screen, sigma)
         intervals = fitted.intervals if fitted is not None else np.zeros((0, 2))
         static = candidate.engine == STATIC_ENGINE
+        rest = static and candidate.profile.rest_torque_free
         if static:
             # a hold's torque is scored where it shows, in the held load and current (`lerobot_tear.gap.statics`)
-            before = self._static_scores(self.model, self.val_blocks, reach=model)
-            after = self._static_scores(model, self.val_blocks)
+            before = self._static_scores(self.model, self.val_blocks, reach=model, rest=rest)
+            after = self._static_scores(model, self.val_blocks, rest=rest)
             channels = [c for c in self._fit_channels(candidate, STATIC_ENGINE) if after.has(c)]
         elif forced := _forced_channels(candidate):
             # scored on the prediction it was fitted on: a hold's free run rests elsewhere in the gears' friction
@@ -898,7 +975,7 @@ class Analysis:
         # real load sweep a controller gain at its bound cut the load error and multiplied the position's by 40
         worse += [c for c in nrmse_after if c not in gains and c != "status" and nrmse_before.get(c)
                   and nrmse_after[c] > (1 + UNCLAIMED_WORSENING) * nrmse_before[c]]  # fmt: skip
-        change = self._change_in_counts(self.model, model, channels, static, _forced_channels(candidate))
+        change = self._change_in_counts(self.model, model, channels, static, _forced_channels(candidate), rest)
         resolved = bool(change) and max(change.values()) >= MIN_CHANGE_COUNTS
         passed = gain >= self.settings.margin and ll_gain > 0 and not worse and resolved
         if passed:
@@ -918,14 +995,15 @@ class Analysis:
                           nrmse_before, nrmse_after, bool(passed), reason)  # fmt: skip
 
     def _change_in_counts(self, before: ServoModel, after: ServoModel, channels: list[str], static: bool = False,
-                          forced: tuple[str, ...] = ()) -> dict[str, float]:  # fmt: skip
+                          forced: tuple[str, ...] = (), rest: bool = False) -> dict[str, float]:  # fmt: skip
         """RMS change of the validation predictions from `before` to `after` per channel, in register counts (of the
-        static torque balance on held rows with `static`, teacher-forced in the `forced` channels)."""
+        static torque balance on held rows with `static`, its torque of rest fitted with `rest`; teacher-forced in
+        the `forced` channels)."""
         if static:
             rows = np.concatenate([b.rows for b in self.val_blocks])
             rows = rows[self.hold_balance.reachable(after)[rows]]
-            old = {c: v[0][rows] for c, v in self._static_prediction(before).items()}
-            new = {c: v[0][rows] for c, v in self._static_prediction(after).items()}
+            old = {c: v[0][rows] for c, v in self._static_prediction(before, rest).items()}
+            new = {c: v[0][rows] for c, v in self._static_prediction(after, rest).items()}
         else:
             _, old = self._residuals(before, self.val_blocks, forced)
             _, new = self._residuals(after, self.val_blocks, forced)
@@ -966,7 +1044,7 @@ class Analysis:
                 validation = self._validate(screen, self._sigma_of(screen.candidate), refits[screen.candidate])
                 validations.append((round_, screen.candidate, validation))
             out.append(_alias_entry(chosen, alias, chosen_validation, validation, screen.train_gain,
-                                    regime or profile_of(alias).separating_regime))  # fmt: skip
+                                    regime or profile_of(alias).separating_regime, (chosen.effect, alias) in self._nested))  # fmt: skip
         # the same effect with other settings (a payload hung from another joint) is a near-alias too
         for screen, validation in results:
             if screen.candidate.effect == chosen.effect and screen.candidate != chosen:
@@ -1009,9 +1087,10 @@ class Analysis:
         return derived
 
     # --- 8. test gap ---------------------------------------------------------------------------------------------
-    def _test_gap(self, static: bool = False, forced: bool = False) -> tuple[dict, dict]:
-        """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance;
-        with `forced`, the teacher-forced current, voltage and temperature an electrical effect was accepted on)."""
+    def _test_gap(self, static: bool = False, forced: bool = False, rest: bool = False) -> tuple[dict, dict]:
+        """The test blocks' NRMSE before and after, free-running (and, with `static`, the held rows' torque balance,
+        with each joint's torque of rest fitted on the training holds with `rest`; with `forced`, the teacher-forced
+        current, voltage and temperature an electrical effect was accepted on)."""
         blocks = self.test_blocks
         data, replayer = self.original
         if replayer is self.replayer:  # the data were not realigned: both models replay the same test data
@@ -1029,11 +1108,13 @@ class Analysis:
                **_gap_table(before, after, SCORED_CHANNELS, draws)}  # fmt: skip
         out["per_block"] = self._per_block(before, after)
         if static:
-            static_before = self._static_scores(self.start, blocks, data, reach=self.model)
-            static_after = self._static_scores(self.model, blocks)
+            static_before = self._static_scores(self.start, blocks, data, reach=self.model, rest=rest)
+            static_after = self._static_scores(self.model, blocks, rest=rest)
             out["static_hold"] = {
                 "description": "load and current of the held test rows from the static torque balance at the measured "
-                               "pose (the free-running replay of a hold does not see a held weight)",
+                               "pose (the free-running replay of a hold does not see a held weight)"
+                               + (", each joint's torque of rest above the gears' back-driven edge fitted on the "
+                                  "training holds" if rest else ""),
                 **_gap_table(static_before, static_after, STATIC_CHANNELS, draws),
             }  # fmt: skip
         if forced:
@@ -1129,20 +1210,25 @@ def replace_data(replayer: Replayer, data: GapData, seed: int | None = None) -> 
 
 
 def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, validation: Validation | None,
-                 alias_train_gain: float, regime: str) -> dict:  # fmt: skip
+                 alias_train_gain: float, regime: str, nested: bool = False) -> dict:  # fmt: skip
     """Whether the validation data told `chosen` from its near-alias `alias`, by the selection's yardstick (the
-    validation log-likelihood of all channels)."""
+    validation log-likelihood of all channels), or with `nested` by `Analysis._nesting_winner` (both passed; the
+    alias did not on top of `chosen`, which did on top of the alias)."""
     alias_gain = validation.gain if validation is not None else min(alias_train_gain, 0.0)
     alias_ll = validation.log_likelihood_gain if validation is not None else 0.0
     chosen_ll = chosen_validation.log_likelihood_gain
-    separable = not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
+    separable = nested or not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
     scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
+    if nested:
+        scores += (f"; both passed validation, and {alias} no longer does on top of {chosen.label}, "
+                   f"which still does on top of {alias}")
     return {
         "alias": alias, "separable": bool(separable), "validation_gain": _round(chosen_validation.gain),
         "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(alias_train_gain),
         "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
         "regime": regime,
-        "verdict": (f"{chosen.label} explains the validation data where {alias} does not ({scores}); separated by {regime}")
+        "verdict": (f"{chosen.label} {'leaves ' + alias + ' nothing to explain' if nested else 'explains the validation data where ' + alias + ' does not'} "
+                    f"({scores}); separated by {regime}")
         if separable else (f"{chosen.label} and {alias} explain the validation data about as well ({scores}): "
                            f"not separable on this data; record {regime} to tell them apart"),
     }  # fmt: skip

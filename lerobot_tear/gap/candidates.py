@@ -19,8 +19,10 @@ accepted effect's residual against.
 Engines: an effect whose hooks all act on the electrical, supply, thermal or sensing side is screened
 teacher-forced (current, voltage and temperature predicted from the other measurements: milliseconds for
 many candidates); any other is screened free-running on the training blocks its regressor ranks highest.
-A payload is fitted and validated by the static torque balance of the holds ("static_hold",
-`lerobot_tear.gap.statics`): its weight shows in a hold's load and current, not in the hold's motion.
+A payload and the torque constant's derating are fitted and validated by the static torque balance of the holds
+("static_hold", `lerobot_tear.gap.statics`): a weight, or a motor that needs more current per N·m as it warms,
+shows in a hold's load and current, not in the hold's motion (a replayed hold restarts where the gears' friction
+holds it, whatever the torque).
 """
 
 from __future__ import annotations
@@ -206,6 +208,10 @@ class EffectProfile:
     """Per parameter (with `separate_parameters`), the log channels it claims (default: the effect's)."""
     requires: tuple[str, ...] = ()
     """Channels that must be measured for the data to test it at all."""
+    rest_torque_free: bool = False
+    """With the static engine: each joint's torque of rest above the gears' back-driven edge is fitted alongside
+    (`HoldBalance`'s `rest_fitted_on`), so only how the held duty changes as the servo warms identifies the effect
+    (a payload's constant torque would alias with it)."""
     derived: Callable[[dict[str, float]], tuple[str, float, str]] | None = None
     """A quantity the data identify better than the parameters (name, value, unit), e.g. a payload's torque."""
 
@@ -219,8 +225,9 @@ PROFILES: dict[str, EffectProfile] = {
                                    separating_regime="current per duty at low speed, hot against cool (teacher-forced electrical)",
                                    requires=("current", "temperature")),
     "kt_derating": EffectProfile(held_load_times_warming, "held |duty| × (T − 25 °C) [K]", aliases=("copper_tempco",),
-                                 separating_regime="current needed to hold a load, hot against cool (free-running)",
-                                 requires=("temperature",)),
+                                 separating_regime="duty needed to hold a load as the servo warms (static balance; copper "
+                                                   "changes the current that duty draws, the torque constant does not)",
+                                 engine="static_hold", rest_torque_free=True, requires=("temperature", "load")),
     "thermal_rc": EffectProfile(slow_heat, "current² low-passed over 10 min [A²]", per_joint=True, requires=("temperature",)),
     "thermal_coupling": EffectProfile(fast_heat, "current² low-passed over 15 s minus the slow part [A²]",
                                       requires=("temperature",)),

@@ -18,6 +18,17 @@ up into its hold sits at the other edge; such holds need motion before them and 
 Neither `thermal_friction`'s grease scaling nor the firmware's loop enters: the balance is the physics of the
 hold, not of how it was reached.
 
+A hold rests a little above the edge, not on it: the position loop raises the duty one encoder step at a time
+as the joint creeps, and the joint slips only once the load passes the edge by a margin. In the twin's 20 min
+hold of 0.8 kg at 12 V (`tests/gap/test_hold.py`) shoulder_lift and elbow_flex slip at 0.005–0.007 duty above
+the edge and rest 0.007–0.009 above it, the same 0.040 N·m of motor torque at both joints, so the duty above
+the edge grows with R(T_w)/kt(T_w) as the servo warms. A payload's torque is fitted at the edge (a constant
+torque of rest would alias with it). An effect that changes the held duty as the servo warms (`kt_derating`)
+is fitted with that torque of rest left free (`rest_fitted_on`): a constant motor torque per joint, fitted by
+least squares to the measured duty of the training holds for each model and candidate, so that only how the
+held duty changes with temperature identifies the effect (left as a constant duty, the offset's growth made a
+fit of the torque constant's coefficient 19 % high; as a torque, 8 %).
+
 Gravity comes from the twin's own MJCF (MuJoCo's bias force at zero speed) and a payload's torque from the
 `payload` effect's own attachment (`Payload.attach`), both by `resting_load_torque`, computed once per distinct
 pose and per unit mass, since the torque is linear in the mass. The duty is `ServoModel.backdriven_hold_duty`;
@@ -93,10 +104,13 @@ def held_rows(data: GapData) -> np.ndarray:
 class HoldBalance:
     """Teacher-forced load and current of the held rows of one `GapData` (module docstring)."""
 
-    def __init__(self, data: GapData, twin: TwinConfig) -> None:
+    def __init__(self, data: GapData, twin: TwinConfig, rest_fitted_on: np.ndarray | None = None) -> None:
+        """`rest_fitted_on`: [rows] bool, the rows (held ones among them) whose measured duty fits each joint's
+        torque of rest above the edge (module docstring); None: every hold at the edge."""
         self.data = data
         self.twin_config = twin
         self.rows = held_rows(data)
+        self.rest_fitted_on = None if rest_fitted_on is None else (np.asarray(rest_fitted_on, dtype=bool) & self.rows)[self.rows]
         codec = So101Codec(make_follower("replay", TWIN_ROBOT_ID, CALIBRATION).bus)
         q = joint_angles(data.channel("pos")[self.rows], codec) if self.rows.any() else np.zeros((0, len(data.joints)))
         keys = np.round(q / POSE_RESOLUTION_RAD).astype(np.int64)
@@ -178,10 +192,25 @@ class HoldBalance:
             voltage = self._voltage[self.rows]
             # the motor's duty opposes the load: Present_Load = PRESENT_LOAD_SIGN · duty reads with the load's sign
             motor_duty = -m.backdriven_hold_duty(torque, winding, voltage)
+            if self.rest_fitted_on is not None:
+                resistance, kt = m.motor_constants(winding)
+                duty_per_nm = resistance / (kt * voltage)
+                motor_duty = motor_duty + np.sign(motor_duty) * self._rest_torque(motor_duty, duty_per_nm) * duty_per_nm
             out["load"][k, self.rows] = PRESENT_LOAD_SIGN * motor_duty
             current = predicted_sensed_current_a(m, motor_duty, voltage, 0.0, winding)
             out["current"][k, self.rows] = np.abs(current)
         return out
+
+    def _rest_torque(self, motor_duty: np.ndarray, duty_per_nm: np.ndarray) -> np.ndarray:
+        """[joints] the motor torque [N·m] above the edge that best fits the measured |duty| of the `rest_fitted_on`
+        holds (least squares; 0 for a joint with none)."""
+        fit = self.rest_fitted_on
+        measured = np.abs(self.data.channel("load")[self.rows][fit])
+        excess, per_nm = measured - np.abs(motor_duty[fit]), np.broadcast_to(duty_per_nm, motor_duty.shape)[fit]
+        ok = np.isfinite(excess) & np.isfinite(per_nm)
+        numerator = np.where(ok, excess * per_nm, 0.0).sum(axis=0)
+        denominator = np.where(ok, per_nm**2, 0.0).sum(axis=0)
+        return np.divide(numerator, denominator, out=np.zeros_like(numerator), where=denominator > 0)
 
     @staticmethod
     def _with(model: ServoModel, names: list[str], values: np.ndarray) -> ServoModel:

@@ -74,11 +74,15 @@ def parameter(result: dict, name: str) -> float:
 
 
 def shrank(result: dict, channel: str) -> bool:
-    return result["gap"]["after"][channel]["nrmse"] < 0.8 * result["gap"]["before"][channel]["nrmse"]
+    """The test NRMSE of `channel` ("static_hold:load": of the held rows' torque balance) cut by a fifth at least."""
+    section, _, name = channel.rpartition(":")
+    gap = result["gap"][section] if section else result["gap"]
+    return gap["after"][name]["nrmse"] < 0.8 * gap["before"][name]["nrmse"]
 
 
 NOMINAL = EffectSet()
 COPPER_OFF = f"{WEIGHT_KNOWN},-copper_tempco"
+KT_OFF = f"{WEIGHT_KNOWN},-kt_derating"
 THERMAL = [
     pytest.param("", f"{WEIGHT_KNOWN},thermal_rc:c_case_j_per_k=17", "thermal_rc", "thermal_rc.c_case_j_per_k",
                  float(NOMINAL["thermal_rc"].parameters()["c_case_j_per_k"]), "temperature", id="thermal_rc"),
@@ -86,6 +90,8 @@ THERMAL = [
                  "temperature", id="ambient_drift"),
     pytest.param("", COPPER_OFF, "copper_tempco", "copper_tempco.alpha_per_k",
                  float(NOMINAL["copper_tempco"].parameters()["alpha_per_k"]), "current", id="copper_tempco"),
+    pytest.param("", KT_OFF, "kt_derating", "kt_derating.beta_per_k",
+                 float(NOMINAL["kt_derating"].parameters()["beta_per_k"]), "static_hold:load", id="kt_derating"),
 ]  # fmt: skip
 """(recorded with, starting model, effect, fitted parameter, truth, channel whose test gap must shrink): the truth is
 the nominal value the starting model changed, or the rate the drifting room was recorded with."""
@@ -106,38 +112,42 @@ def test_a_thermal_effect_changed_in_the_model_is_named_alone_and_fitted_near_th
 
 
 def test_copper_tempco_is_told_from_kt_derating_by_the_current_per_duty_of_a_warming_hold(analysed):
-    """The near-aliased pair: copper changes the current a held duty draws (teacher-forced: 0.0299 nats/sample on
-    validation), a derated torque constant does not (its free-running validation: 0.00065)."""
+    """The near-aliased pair: both raise a hold's duty as it warms, so with copper's coefficient hidden the derating
+    at its bound passes validation on the static balance too (0.071 nats/sample, copper 0.029 teacher-forced). On
+    top of copper it no longer passes (refitted to −0.00143 1/K: held error down 0.6 %), while copper, which alone
+    changes the current a held duty draws, still passes on top of it."""
     (copper,) = analysed("", COPPER_OFF)["effects"]
     (kt,) = (a for a in copper["aliases"] if a["alias"] == "kt_derating")
-    assert kt["separable"]
-    assert kt["validation_log_likelihood_gain"] > 10 * kt["alias_validation_log_likelihood_gain"]
+    assert kt["separable"] and "on top of" in kt["verdict"]
+
+
+def test_kt_derating_is_told_from_copper_tempco_by_the_duty_a_warming_hold_needs(analysed):
+    """The other side of the pair: with the torque constant's derating hidden, copper's refit changes nothing
+    (0.0040 1/K, validation error down 0.1 %): the current per duty is right, the duty per N·m is not."""
+    (kt,) = analysed("", KT_OFF)["effects"]
+    (copper,) = (a for a in kt["aliases"] if a["alias"] == "copper_tempco")
+    assert copper["separable"]
+    low, high = kt["params"]["kt_derating.beta_per_k"]["interval_95"]
+    assert low <= float(NOMINAL["kt_derating"].parameters()["beta_per_k"]) <= high  # −0.00151 … −0.00108
 
 
 NOT_RUN_HERE = {
     "payload": "named from a hold's static torque balance in test_statics.py (a 60 s hold of 0.5 kg); this session "
                "starts from a model that knows the weight",
-    "kt_derating": "run with -kt_derating: not named, free-running training gain 0 (1e-15). A hold's duty is set by "
-                   "its position error in the gears' friction band, where the replay restarts, so a weaker torque "
-                   "constant changes neither; it shows only in the hold's torque balance: at the end (67 °C) the "
-                   "static balance without it gives shoulder_lift's held duty 0.241 and current 0.132 A against "
-                   "0.257 and 0.149 A with it (measured 0.266, 0.160 A). Fitted by that balance (2026-12-18, a grid "
-                   "over its bounds on the held rows) it comes out −0.00225 1/K from the load and −0.0020 from the "
-                   "current against −0.0012: the twin's hold rests 0.0072–0.0087 duty above the back-driven edge the "
-                   "balance assumes, at every temperature from 34 to 67 °C, as large as kt's own 0.0105 mean change, "
-                   "and a coefficient alone absorbs that offset; with an offset per joint left free (hot against cool) it "
-                   "comes out −0.00143, still 19 % high, as the offset itself grows by 0.0015 duty as the servo warms. "
-                   "So it stays screened free-running; its pair with "
-                   "copper_tempco is separated on this session from copper's side (THERMAL's copper_tempco case)",
     "thermal_coupling": "run with -thermal_coupling: not named. The screen fits c_winding 2.6 J/K (truth 3) and "
                         "R_winding→case 3.0 K/W (truth 5), and cuts the validation temperature error 33 %, but the "
                         "winding node moves the predicted Present_Temperature by 0.44 °C RMS, under half its 1 °C "
                         "count (the winding runs about 1 K above the case at shoulder_lift's 0.2 W), so it is "
                         "refused as below what the readings resolve; thermal_rc's refit is refused the same way (0.42)",
-    "thermal_friction": "a hold never moves: its regressor, velocity × warming, is zero. In motion at one temperature "
-                        "its scale of friction, 1 + β·(T_case − 25 °C), is a uniform change of coulomb_friction and "
-                        "viscous_friction, so it needs the same motion cool and warm; a 212 s identification session "
-                        "(three episodes) warms its servos by at most 5 °C, a 2 % change of friction at β −0.004 1/K",
+    "thermal_friction": "a hold never moves: its regressor, velocity × warming, is zero. Run once on motion at two "
+                        "temperatures instead (2026-12-18): the 75 s identification session recorded with "
+                        "+thermal_friction (β −0.004 1/K) from the idle 28 °C and again from 65 °C, both logs analysed "
+                        "together from the nominal twin. Not named: its screen found the truth (β −0.004, training "
+                        "gain 12.6 %), but on the validation blocks the true value moves the free-running error of "
+                        "velocity, load and current by −1.3 % (0.0584 → 0.0598, 0.0254 → 0.0254, 0.0526 → 0.0530): "
+                        "at 5 V the gears' friction is about 2 % of full duty, and 16 % less of it at 65 °C is below "
+                        "what a free run resolves over 31 s of validation. Hotter, longer motion at 12 V (where "
+                        "Coulomb friction is 0.196 N·m) would be the session to try",
     "overload_protection": "a hold at 0.8 kg needs at most 0.27 duty (shoulder_lift), under Overload_Torque's 80 %: "
                            "the protection never acts here; test_stall.py names it from a 212 s session with three stalls",
 }
