@@ -1219,6 +1219,7 @@ def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, v
     chosen_ll = chosen_validation.log_likelihood_gain
     separable = nested or not (validation is not None and validation.passed and alias_ll >= ALIAS_SHARE * chosen_ll)
     scores = f"log-likelihood gain {chosen_ll:.3g} against {_round(alias_ll, 3)} nats/sample"
+    told = f"leaves {alias} nothing to explain" if nested else f"explains the validation data where {alias} does not"
     if nested:
         scores += (f"; both passed validation, and {alias} no longer does on top of {chosen.label}, "
                    f"which still does on top of {alias}")
@@ -1227,8 +1228,7 @@ def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, v
         "alias_validation_gain": _round(alias_gain), "alias_train_gain": _round(alias_train_gain),
         "validation_log_likelihood_gain": _round(chosen_ll), "alias_validation_log_likelihood_gain": _round(alias_ll),
         "regime": regime,
-        "verdict": (f"{chosen.label} {'leaves ' + alias + ' nothing to explain' if nested else 'explains the validation data where ' + alias + ' does not'} "
-                    f"({scores}); separated by {regime}")
+        "verdict": (f"{chosen.label} {told} ({scores}); separated by {regime}")
         if separable else (f"{chosen.label} and {alias} explain the validation data about as well ({scores}): "
                            f"not separable on this data; record {regime} to tell them apart"),
     }  # fmt: skip
