@@ -21,7 +21,7 @@ hold, not of how it was reached.
 A hold rests a little above the edge, not on it: the position loop raises the duty one encoder step at a time
 as the joint creeps, and the joint slips only once the load passes the edge by a margin. In the twin's 20 min
 hold of 0.8 kg at 12 V (`tests/gap/test_hold.py`) shoulder_lift and elbow_flex slip at 0.005–0.007 duty above
-the edge and rest 0.007–0.009 above it, the same 0.040 N·m of motor torque at both joints, so the duty above
+the edge and rest 0.007–0.0095 above it, the same 0.040 N·m of motor torque at both joints, so the duty above
 the edge grows with R(T_w)/kt(T_w) as the servo warms. A payload's torque is fitted at the edge (a constant
 torque of rest would alias with it). An effect that changes the held duty as the servo warms (`kt_derating`)
 is fitted with that torque of rest left free (`rest_fitted_on`): a constant motor torque per joint, fitted by
