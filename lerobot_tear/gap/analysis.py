@@ -279,6 +279,8 @@ class Analysis:
         self._rest_balance: HoldBalance | None = None
         self._static: dict[tuple[bool, str], dict[str, np.ndarray]] = {}
         self._nested: set[tuple[str, str]] = set()
+        self._refitted_with: dict[int, list] = {}
+        """id of a joint validation (`_jointly_refitted`) → the earlier entries refitted with it and their values."""
         """(kept, alias): near-aliases that both passed validation, told apart by `_nesting_winner`."""
 
     # --- the run -----------------------------------------------------------------------------------------------
@@ -635,6 +637,11 @@ class Analysis:
                 results.append((screen, validation))
             pending = [c for c in pending if c.label not in self.failed]
             passing = [(s, v) for s, v in results if v.passed]
+            for screen, validation in results if accepted else []:
+                joint = self._jointly_refitted(screen, validation, accepted, self._sigma_of(screen.candidate))
+                if joint is not None:
+                    validations.append((round_, screen.candidate, joint))
+                    passing.append((screen, joint))
             if not passing:
                 break
             # ranked by the one yardstick they share: the validation log-likelihood of all channels. Their claimed-
@@ -644,6 +651,10 @@ class Analysis:
             # yet the offset's 38 % beat the sag's mean 30 %)
             screen, validation = self._nesting_winner(max(passing, key=lambda sv: sv[1].log_likelihood_gain), passing)
             candidate = screen.candidate
+            for entry, values, fitted in self._refitted_with.pop(id(validation), []):
+                entry.validation = replace(entry.validation, model=validation.model, values=np.asarray(values), fit=fitted,
+                                           intervals=fitted.intervals if fitted is not None else entry.validation.intervals)  # fmt: skip
+                entry.parameters = self._parameters(entry.candidate, entry.validation)
             alias_refits = {s.candidate: self._refit(s, self._sigma_of(s.candidate))
                             for s in self._unvalidated_aliases(candidate, round_screens, results)}
             # replayed side by side: the near-aliases' validations, and the accepted model's training blocks (the next
@@ -661,18 +672,51 @@ class Analysis:
                 pending.append(refinement)
         return accepted, screens, validations
 
+    def _jointly_refitted(self, screen: Screen, validation: Validation, accepted: list[Accepted],
+                          sigma: np.ndarray) -> Validation | None:  # fmt: skip
+        """`screen`'s candidate validated again with the free-running parameters accepted in earlier rounds refitted
+        on top of it (their entries are updated if it is accepted, `_refitted_with`), for a candidate that cut its claimed
+        channels by the margin and was refused for what it did to the others. An earlier term absorbs part of an
+        effect the model still lacks: with a controller gain and a supply sag both hidden, the gain fitted first
+        came out 0.492 (truth 0.5), weak enough to stand in for part of the sag, and the sag on top of it made
+        the free-running position 79 % worse."""
+        earlier = [a for a in accepted if a.candidate.engine == "free_running" and a.candidate.parameters]
+        if validation.passed or validation.gain < self.settings.margin or not earlier:
+            return None
+        model, kept, refitted = validation.model, self.model, []
+        try:
+            for entry in earlier:
+                self.model = model
+                model, values, fitted = self._refit(Screen(entry.candidate, entry.validation.fit, 0.0, 0.0),
+                                                    self._sigma_of(entry.candidate))  # fmt: skip
+                refitted.append((entry, values, fitted))
+        finally:
+            self.model = kept
+        joint = self._validate(screen, sigma, (model, validation.values, validation.fit))
+        if not joint.passed:
+            return None
+        labels = ", ".join(entry.candidate.label for entry in earlier)
+        joint = replace(joint, reason=f"{joint.reason} ({labels} refitted with it)")
+        self._refitted_with[id(joint)] = refitted
+        return joint
+
     def _nesting_winner(self, best: tuple[Screen, Validation],
                         passing: list[tuple[Screen, Validation]]) -> tuple[Screen, Validation]:  # fmt: skip
-        """Of near-aliases that both pass validation, the one that leaves the other nothing to explain: `best` (by the
-        validation log-likelihood) gives way to a passing near-alias that still passes on top of it while `best` does
-        not pass on top of the alias. Each engine's log-likelihood is of its own prediction, so it cannot rank such
-        a pair: with copper's coefficient hidden on the 20 min hold, the torque constant's derating at its bound
-        (−0.003 1/K) mimicked copper's rise of the held duty and won by 0.071 to 0.029 nats/sample, and copper,
-        whose teacher-forced current per duty a torque constant cannot change, was named after it."""
+        """Of near-aliases screened by different engines that both pass validation, the one that leaves the other
+        nothing to explain: `best` (by the validation log-likelihood) gives way to such a near-alias that still
+        passes on top of it while `best` does not pass on top of the alias. Each engine's log-likelihood is of its
+        own prediction, so it cannot rank such a pair: with copper's coefficient hidden on the 20 min hold, the
+        torque constant's derating at its bound (−0.003 1/K, static balance) mimicked copper's rise of the held duty
+        and won by 0.071 to 0.029 nats/sample (teacher-forced), and copper, whose current per duty a torque
+        constant cannot change, was named after it. Near-aliases of one engine are ranked by the log-likelihood
+        alone (a voltage offset still passes on top of a fitted supply sag by a sliver of rounding, and the sag
+        does not on top of the offset: the nesting test would name the offset)."""
         screen, validation = best
         for other, other_validation in passing:
             a, b = screen.candidate.effect, other.candidate.effect
             if a == b or (b not in profile_of(a).aliases and a not in profile_of(b).aliases):
+                continue
+            if screen.candidate.engine == other.candidate.engine:
                 continue
             if not self._passes_on_top(other_validation, screen.candidate) and self._passes_on_top(validation, other.candidate):
                 logger.info("%s and %s both pass; %s is kept: %s does not pass on top of it, it passes on top of %s",
