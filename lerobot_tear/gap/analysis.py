@@ -637,10 +637,12 @@ class Analysis:
                 results.append((screen, validation))
             pending = [c for c in pending if c.label not in self.failed]
             passing = [(s, v) for s, v in results if v.passed]
-            for screen, validation in results if accepted else []:
+            for k, (screen, validation) in enumerate(results if accepted else []):
                 joint = self._jointly_refitted(screen, validation, accepted, self._sigma_of(screen.candidate))
-                if joint is not None:
-                    validations.append((round_, screen.candidate, joint))
+                if joint is not None:  # it stands for the candidate's validation from here on (report, aliases)
+                    at = next(i for i, entry in enumerate(validations) if entry[2] is validation)
+                    validations[at] = (round_, screen.candidate, joint)
+                    results[k] = (screen, joint)
                     passing.append((screen, joint))
             if not passing:
                 break
