@@ -581,10 +581,7 @@ class Analysis:
                     sigma[:, c] = 1.0
                     continue
                 source = tf_scores if channel == "temperature" or channel in forced else scores
-                sq, n = source.sq[0, ..., c].sum(axis=0), source.n[..., c].sum(axis=0)
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    rms = np.sqrt(sq / n)
-                sigma[:, c] = np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
+                sigma[:, c] = _residual_scale(source, channel)
             sigmas[forced] = sigma
         return sigmas
 
@@ -762,10 +759,7 @@ class Analysis:
         scores = self._static_scores(self.model, self.split.blocks_of("train"), rest=True)
         out = sigma.copy()
         for channel in STATIC_CHANNELS:
-            c = SCORED_CHANNELS.index(channel)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                rms = np.sqrt(scores.sq[0, ..., c].sum(axis=0) / scores.n[..., c].sum(axis=0))
-            out[:, c] = np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
+            out[:, SCORED_CHANNELS.index(channel)] = _residual_scale(scores, channel)
         return out
 
     def _guarded(self, candidate: Candidate, step: Callable[[], T]) -> T | None:
@@ -1282,6 +1276,15 @@ def _alias_entry(chosen: Candidate, alias: str, chosen_validation: Validation, v
         if separable else (f"{chosen.label} and {alias} explain the validation data about as well ({scores}): "
                            f"not separable on this data; record {regime} to tell them apart"),
     }  # fmt: skip
+
+
+def _residual_scale(scores: Scores, channel: str) -> np.ndarray:
+    """[joints] RMS residual of `scores`' first prediction in `channel`, at least half a register count (one where
+    a joint has no scored sample): a likelihood σ."""
+    c = SCORED_CHANNELS.index(channel)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt(scores.sq[0, ..., c].sum(axis=0) / scores.n[..., c].sum(axis=0))
+    return np.maximum(np.nan_to_num(rms, nan=LSB[channel]), 0.5 * LSB[channel])
 
 
 def _forced_channels(candidate: Candidate) -> tuple[str, ...]:
