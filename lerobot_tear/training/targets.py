@@ -51,6 +51,12 @@ FLOOR_TARGETS: Final[tuple[str, ...]] = ("invert", "pass")
 """What the target asks for where a channel is at its capacity floor (`--targets.at_floor`)."""
 
 
+def check_floor_target(at_floor: str) -> None:
+    """Refuse an `at_floor` that is not one of `FLOOR_TARGETS`, naming the flag and the choices."""
+    if at_floor not in FLOOR_TARGETS:
+        raise ValueError(f"--targets.at_floor={at_floor!r} is not one of {list(FLOOR_TARGETS)}")
+
+
 @dataclass
 class TargetsConfig(draccus.ChoiceRegistry, abc.ABC):
     """Which capacity model ρ̃ the supervision targets invert."""
@@ -60,8 +66,7 @@ class TargetsConfig(draccus.ChoiceRegistry, abc.ABC):
     at_floor: str = "invert"
 
     def __post_init__(self) -> None:
-        if self.at_floor not in FLOOR_TARGETS:
-            raise ValueError(f"--targets.at_floor={self.at_floor!r} is not one of {list(FLOOR_TARGETS)}")
+        check_floor_target(self.at_floor)
 
     @abc.abstractmethod
     def capacity_models(self) -> list[CapacityModel]:
@@ -192,8 +197,7 @@ def supervision_target(
 ) -> np.ndarray:
     """a* `[..., d]` for demonstration commands `[..., d]` under telemetry `[..., d, 3]`: clip(a/ρ̃, −1, 1)
     (paper eq. sftarget), and with `at_floor="pass"` the command itself where a channel is at its floor."""
-    if at_floor not in FLOOR_TARGETS:
-        raise ValueError(f"--targets.at_floor={at_floor!r} is not one of {list(FLOOR_TARGETS)}")
+    check_floor_target(at_floor)
     target = compensation_target(action, supervision_capacity(telemetry, model, passthrough_indices))
     return np.where(model.at_floor(telemetry), action, target) if at_floor == "pass" else target
 
