@@ -31,7 +31,7 @@ from lerobot_tear.gap.data import GapData
 from lerobot_tear.gap.split import Block
 from lerobot_tear.servo.calibrated import servo_model_from_dict, servo_model_to_dict
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
-from lerobot_tear.servo.replay import teacher_forced, winding_above_case
+from lerobot_tear.servo.replay import THERMAL_CHANNEL_HOOKS, teacher_forced, winding_above_case
 from lerobot_tear.servo.union import UnionModel, union_of
 from lerobot_tear.servo.vector import ParameterVector
 from lerobot_tear.sim.replay import free_running
@@ -43,7 +43,7 @@ TEACHER_FORCED_CHANNELS = ("current", "voltage", "temperature")
 SETTLE_S = 0.3
 """Seconds after a free-running block's restart that are not scored."""
 WINDING_CACHE = 8
-"""Models whose winding-above-case estimate a `Replayer` keeps (an array the size of the log each)."""
+"""Thermal networks whose winding-above-case estimate a `Replayer` keeps (an array the size of the log each)."""
 
 
 _POOLS: dict[int, ProcessPoolExecutor] = {}
@@ -70,6 +70,16 @@ def model_key(model: ServoModel) -> str:
     """A key that is equal for two models with the same effects and parameter values (what the caches use)."""
     described = servo_model_to_dict(model)
     return json.dumps(described["effects"]) + json.dumps({k: v["value"] for k, v in described["parameters"].items()})
+
+
+def thermal_key(model: ServoModel) -> str:
+    """A key equal for two models whose thermal channel gives the same windings from the same currents: the
+    variant, the motor and the enabled effects that implement one of `THERMAL_CHANNEL_HOOKS`, with their values.
+    A candidate that changes a latency, a friction or a supply keeps its base model's key."""
+    described = servo_model_to_dict(model)
+    thermal = sorted(e.name for e in model.effects if e.enabled and e.hooks & THERMAL_CHANNEL_HOOKS)
+    values = {k: v["value"] for k, v in described["parameters"].items() if k.split(".")[0] in {"motor", *thermal}}
+    return json.dumps([described["variant"], {name: described["effects"][name] for name in thermal}, values])
 
 
 @dataclass(frozen=True)
@@ -228,8 +238,9 @@ class Replayer:
         the winding's excess over the case under `model`'s thermal network driven by the measured currents over
         the whole episode (`winding_above_case`; a sub-log of blocks would restart the network at every block).
         K candidates of one free run share their base model's: a free-running candidate's values do not reach the
-        thermal network (the effects that do are screened teacher-forced)."""
-        key = model_key(model)
+        thermal network (the effects that do are screened teacher-forced). Cached by `thermal_key`: the models of a
+        round differ mostly off the thermal path, and each estimate replays the whole log."""
+        key = thermal_key(model)
         if key not in self._winding:
             if len(self._winding) >= WINDING_CACHE:
                 self._winding.pop(next(iter(self._winding)))

@@ -34,6 +34,9 @@ MIN_DUTY_FOR_CURRENT = 0.05
 """Below this |duty| the 6.5 mA Present_Current count cannot resolve the motor current |d·i|/|d|."""
 FIXED_POINT_ITERATIONS = 4
 """Passes of the thermal filter that settle copper's R(T_w) feedback (its loop gain is ≈ α·P·R_th ≈ 0.2)."""
+THERMAL_CHANNEL_HOOKS = frozenset({"ambient", "resistance", "torque_constant", "back_emf_constant", "back_emf",
+                                   "thermal_network"})  # fmt: skip
+"""The hooks the thermal channel calls: an effect that implements none of them cannot change its windings."""
 
 
 @dataclass(frozen=True)

@@ -6,8 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from lerobot_tear.servo.effects import LIBRARY_ORDER
 from lerobot_tear.servo.model import OperatingConditions, ServoModel
-from lerobot_tear.servo.replay import ReplayInputs, teacher_forced, winding_above_case
+from lerobot_tear.servo.replay import THERMAL_CHANNEL_HOOKS, ReplayInputs, teacher_forced, winding_above_case
 from lerobot_tear.servo.vector import ParameterVector
 
 ROWS, N = 300, 6
@@ -131,3 +132,27 @@ def test_a_winding_runs_above_its_case_by_its_joule_heat_times_the_resistance_be
     assert excess.shape == (ROWS, N)
     np.testing.assert_allclose(excess[0], 0.0, atol=1e-9)
     np.testing.assert_allclose(excess[-1], 0.5**2 * 2.676 * r_winding_case, rtol=1e-3)  # 3.35 K
+
+
+def busy_inputs() -> ReplayInputs:
+    """Five minutes of 1 Hz rows with duty, speed, current and voltage varying on every joint."""
+    rng = np.random.default_rng(7)
+    rows = lambda low, high: rng.uniform(low, high, (ROWS, N))  # noqa: E731
+    return ReplayInputs(np.arange(ROWS, dtype=float), np.zeros(ROWS, dtype=int), rows(-0.8, 0.8), rows(-3.0, 3.0),
+                        rows(0.0, 0.6), rows(4.6, 5.1), np.full((ROWS, N), 30.0))  # fmt: skip
+
+
+@pytest.mark.parametrize("effect", LIBRARY_ORDER)
+def test_an_effect_that_implements_no_thermal_channel_hook_leaves_the_windings_as_they_are(effect):
+    """`THERMAL_CHANNEL_HOOKS` are the hooks the thermal channel calls; the gap workflow reuses a restart's winding
+    estimate across models that differ only in effects implementing none of them. Switching such an effect on or
+    off must leave every winding's excess over its case unchanged, bit for bit; switching a thermal one must not
+    leave all of them unchanged (at the library's values every thermal effect moves a winding on this data)."""
+    nominal = ServoModel("sts3215_c001")
+    toggled = ServoModel("sts3215_c001", f"{'-' if nominal.effects[effect].enabled else '+'}{effect}")
+    before, after = (winding_above_case(busy_inputs(), m, conditions=OperatingConditions(ambient_c=25.0))
+                     for m in (nominal, toggled))  # fmt: skip
+    if nominal.effects[effect].hooks & THERMAL_CHANNEL_HOOKS:
+        assert not np.array_equal(before, after)
+    else:
+        np.testing.assert_array_equal(before, after)
