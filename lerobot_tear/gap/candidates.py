@@ -247,6 +247,10 @@ PROFILES: dict[str, EffectProfile] = {
                                       separating_regime="fast motion (viscous) against slow motion (Coulomb)",
                                       requires=("vel",)),
     "thermal_friction": EffectProfile(velocity_times_warming, "velocity × (T − 25 °C) [deg·K/s]",
+                                      aliases=("coulomb_friction", "viscous_friction"),
+                                      separating_regime="motion hot against motion cool (the grease's friction falls "
+                                                        "as the case warms; a refitted constant friction is the same "
+                                                        "at both)",
                                       requires=("vel", "temperature")),
     "gear_efficiency": EffectProfile(loaded_motion, "|duty| in motion", aliases=("coulomb_friction",),
                                      separating_regime="motion under a large duty (mesh friction grows with the torque "
