@@ -139,15 +139,20 @@ NOT_RUN_HERE = {
                         "winding node moves the predicted Present_Temperature by 0.44 °C RMS, under half its 1 °C "
                         "count (the winding runs about 1 K above the case at shoulder_lift's 0.2 W), so it is "
                         "refused as below what the readings resolve; thermal_rc's refit is refused the same way (0.42)",
-    "thermal_friction": "a hold never moves: its regressor, velocity × warming, is zero. Run once on motion at two "
-                        "temperatures instead (2026-12-18): the 75 s identification session recorded with "
-                        "+thermal_friction (β −0.004 1/K) from the idle 28 °C and again from 65 °C, both logs analysed "
-                        "together from the nominal twin. Not named: its screen found the truth (β −0.004, training "
-                        "gain 12.6 %), but on the validation blocks the true value moves the free-running error of "
-                        "velocity, load and current by −1.3 % (0.0584 → 0.0598, 0.0254 → 0.0254, 0.0526 → 0.0530): "
-                        "at 5 V the gears' friction is about 2 % of full duty, and 16 % less of it at 65 °C is below "
-                        "what a free run resolves over 31 s of validation. Hotter, longer motion at 12 V (where "
-                        "Coulomb friction is 0.196 N·m) would be the session to try",
+    "thermal_friction": "a hold never moves: its regressor, velocity × warming, is zero. Run on motion at two "
+                        "temperatures instead (2026-12-18, docs/gap.md): the 75 s identification session on the 12 V "
+                        "servo recorded with +thermal_friction (β −0.004 1/K) from the idle 34 °C and again from 65 °C, "
+                        "both logs analysed together from the nominal twin. At seed 3 it is named alone and the test gap "
+                        "shrinks (load 0.061 → 0.042), but β is fitted −0.00187 (95 % −0.00191 … −0.00176), 53 % short "
+                        "of the truth: the refit's four 5 s training windows (all in the hot log) have their output-"
+                        "error minimum at −0.002 (0.790 of the nominal's cost, 0.801 at the truth), while the validation "
+                        "blocks' is at the truth (0.731, 0.824 at −0.002). At seed 4 it is refused (validation −3.2 %, "
+                        "under the 5 % margin); at seed 5 named with β −0.00507 (27 % over, its interval missing the "
+                        "truth too) and a test gap 5× worse in velocity, all from the one test block holding the "
+                        "wrist's overload (a restart does not hold the firmware's overload timer). 16 % less grease "
+                        "friction at 65 °C is 0.031 N·m, about 0.5 % of full duty at 12 V: at the margin of what two "
+                        "75 s sessions resolve. The case would also cost ~100 s of CPU (two recordings and an "
+                        "analysis), over the suite's budget",
     "overload_protection": "a hold at 0.8 kg needs at most 0.27 duty (shoulder_lift), under Overload_Torque's 80 %: "
                            "the protection never acts here; test_stall.py names it from a 212 s session with three stalls",
 }
