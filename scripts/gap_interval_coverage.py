@@ -4,7 +4,8 @@ For each case, the 75 s identification session of the acceptance tests (`tests/g
 several seeds with an effect hidden, its metadata stripped, and analysed with only that effect as the candidate
 (one round): whether the fitted parameter's interval holds the value the session was recorded with, and the
 interval's half-width relative to the fitted value. The cases are those of `tests/gap/test_acceptance.py` and
-`tests/gap/test_hidden_effect.py`.
+`tests/gap/test_hidden_effect.py` with a parameter to fit (the supply sag, latency, controller gain, current offset,
+Coulomb and viscous friction, backlash, gear efficiency).
 
     python scripts/gap_interval_coverage.py --seeds 3,4,5,6 --out outputs/coverage
 
@@ -47,6 +48,11 @@ CASES = (
     Case("controller_gain", "+controller_gain,controller_gain:p_scale=0.5", "", "controller_gain",
          "controller_gain.p_scale", 0.5),
     Case("current_offset", "+sensor_bias,sensor_bias:current_a=0.03", "", "sensor_bias", "sensor_bias.current_a", 0.03),
+    Case("coulomb_friction", "coulomb_friction:base_nm=0.15", "", "coulomb_friction", "coulomb_friction.base_nm", 0.15),
+    Case("viscous_friction", "viscous_friction:b_nm_s_per_rad=0.059", "", "viscous_friction",
+         "viscous_friction.b_nm_s_per_rad", 0.059),
+    Case("backlash", "+backlash,backlash:gap_deg=1.5", "", "backlash", "backlash.gap_deg", 1.5),
+    Case("gear_efficiency", "", "-gear_efficiency", "gear_efficiency", "gear_efficiency.motor_coeff", 0.4),
 )
 
 

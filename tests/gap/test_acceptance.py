@@ -146,7 +146,9 @@ controller gain's interval at seed 3 no longer holds the truth since the restart
 teacher-forced current offset is fitted 1.4–1.7 % high at every seed (0.0304–0.0305 A against 0.03: the
 teacher-forced current prediction's own mean error, from quantised duty and voltage inputs, which the fit
 absorbs) with intervals of ±0.7–1.3 %: a bias, not noise, that no interval of the noise holds (0 of 4); it is
-checked within 10 %. The friction and backlash cases' coverage is not measured yet: checked within 10 %."""
+checked within 10 %. The friction, backlash and gear cases (seeds 3–5, docs/gap.md): Coulomb's interval held the
+truth 1 of 3, viscous friction's and backlash's 2 of 3, the gear efficiency's 3 of 3, and viscous friction was fitted
+38 % high at seed 5: checked within 10 % on this session, not their intervals."""
 
 NOT_TESTED_HERE = {
     "dead_zone": "at its registers' defaults (CW/CCW_Dead_Zone 1 step, Minimum_Startup_Force 1.6 % duty) it acts "
