@@ -149,10 +149,13 @@ NOT_RUN_HERE = {
                         "blocks' is at the truth (0.731, 0.824 at −0.002). At seed 4 it is refused (validation −3.2 %, "
                         "under the 5 % margin); at seed 5 named with β −0.00507 (27 % over, its interval missing the "
                         "truth too) and a test gap 5× worse in velocity, all from the one test block holding the "
-                        "wrist's overload (a restart does not hold the firmware's overload timer). 16 % less grease "
-                        "friction at 65 °C is 0.031 N·m, about 0.5 % of full duty at 12 V: at the margin of what two "
-                        "75 s sessions resolve. The case would also cost ~100 s of CPU (two recordings and an "
-                        "analysis), over the suite's budget",
+                        "wrist's overload (a restart does not hold the firmware's overload timer). Longer motion (40 s of "
+                        "multisine, no press, 95 s sessions, the four friction candidates): at seed 3 named alone, β "
+                        "−0.00381 (−0.00403 … −0.00361, holding the truth), test position error −28 % but its claimed "
+                        "channels only −2 to −5 % (half the test blocks are cool); at seed 4 refused again (validation "
+                        "−4.1 %). 16 % less grease friction at 65 °C is 0.031 N·m, about 0.5 % of full duty at 12 V: "
+                        "at the 5 % margin of what two such sessions resolve. That case would cost ~82 s of CPU (two "
+                        "recordings, 15.5 s each, and an analysis, 51 s, under load), over the ~60 s a case may spend",
     "overload_protection": "a hold at 0.8 kg needs at most 0.27 duty (shoulder_lift), under Overload_Torque's 80 %: "
                            "the protection never acts here; test_stall.py names it from a 212 s session with three stalls",
 }
