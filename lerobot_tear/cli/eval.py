@@ -8,6 +8,9 @@ docs/results.md.
     lerobot-tear eval --policy.path=checkpoints/act_lift_base --tear=checkpoints/tear_lift_nominal \\
         --dr_tear=checkpoints/dr_tear_lift --no_telemetry=checkpoints/tear_lift_no_telemetry \\
         --seeds='[101,202]' --episodes=3 --mismatch=false --out=outputs/eval/act
+    # The mismatch study on the second half of the eight held-out curve triples (triples 4-7, numbered from 0):
+    lerobot-tear eval --worlds='[action]' --conditions='[cool]' --methods='[base,tear,inverse]' \\
+        --mismatch_first=4 --mismatch_curves=4 --out=outputs/eval/mm
     # The (α, γmax) and step-scale sweep of TeAR's bounds over the stressed conditions (gain over the base):
     lerobot-tear eval --sweep=true --sweep_alpha='[0.1,0.3,0.5]' --sweep_gamma_max='[0.5,0.75,1.0]' \
         --sweep_step_scale='[0.5,1.0]' --mismatch=false --out=outputs/eval/sweep

@@ -90,6 +90,9 @@ class EvalConfig:
     mismatch: bool = True
     # Held-out curve triples of the mismatch study (the paper: 8).
     mismatch_curves: int = HELDOUT_COUNT
+    # The first of them (numbered from 0): the study runs mismatch_curves triples from mismatch_first on, so
+    # --mismatch_first=4 --mismatch_curves=4 runs the second half (both halves' jobs can share one --out).
+    mismatch_first: int = 0
     # Also sweep TeAR's deployment bounds (α, γmax) and the step scale over the stressed conditions (the paper's
     # bound-selection grid, its appendix "Selection of correction bounds"), as gain over the base at each scale.
     sweep: bool = False
@@ -145,6 +148,12 @@ class EvalConfig:
             raise ValueError(f"seeds={self.seeds!r} must be distinct whole numbers >= 0")
         if not 1 <= self.mismatch_curves <= HELDOUT_COUNT:
             raise ValueError(f"mismatch_curves={self.mismatch_curves!r} must be in 1..{HELDOUT_COUNT}")
+        if not 0 <= self.mismatch_first <= HELDOUT_COUNT - self.mismatch_curves:
+            raise ValueError(
+                f"mismatch_first={self.mismatch_first!r} with mismatch_curves={self.mismatch_curves}: the "
+                f"triples run are {self.mismatch_first}..{self.mismatch_first + self.mismatch_curves - 1}, "
+                f"there are {HELDOUT_COUNT} (0..{HELDOUT_COUNT - 1})"
+            )
         for name, high in (("sweep_alpha", 1.0), ("sweep_gamma_max", 1.0), ("sweep_step_scale", math.inf)):
             values = getattr(self, name)
             if not values or any(not 0 < v <= high for v in values) or len(set(values)) != len(values):
@@ -166,6 +175,10 @@ class EvalConfig:
     def adapter(self, method: str) -> str | None:
         path = getattr(self, method, None) if method in ADAPTER_METHODS else None
         return None if path is None else str(path)
+
+    def mismatch_triples(self) -> range:
+        """The indices of the held-out curve triples the mismatch study runs."""
+        return range(self.mismatch_first, self.mismatch_first + self.mismatch_curves)
 
     def runnable(self, methods: list[str] | tuple[str, ...]) -> list[str]:
         """The methods that can run: adapters need their checkpoint."""
@@ -216,8 +229,9 @@ def plan(config: EvalConfig) -> list[Job]:
                         extra["rrd"] = str(config.out / "rrd" / f"{world}_{condition}_{method}.rrd")
                     jobs.append(block(f"table/{world}/{condition}/{method}/s{seed}", world, condition, method, seed, **extra))
     if config.mismatch:
-        curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)[: config.mismatch_curves]
-        for index, curve in enumerate(curves):
+        curves = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)
+        for index in config.mismatch_triples():
+            curve = curves[index]
             for condition in MISMATCH_CONDITIONS:
                 for method in config.runnable([m for m in MISMATCH_METHODS if m in config.methods]):
                     for seed in config.seeds:
@@ -407,7 +421,7 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
                     ]
                 )
             )
-            for i in range(config.mismatch_curves)
+            for i in config.mismatch_triples()
         ]
         for method in methods
     }
@@ -419,6 +433,7 @@ def summarize_mismatch(config: EvalConfig, results: dict[str, list[dict[str, Any
     return {
         "conditions": list(MISMATCH_CONDITIONS),
         "curve_seed": HELDOUT_SEED,
+        "triples": list(config.mismatch_triples()),
         "success_pct": {m: float(np.mean(v)) for m, v in per_curve.items()},
         "per_curve_pct": per_curve,
         "gains": gains,
@@ -553,10 +568,10 @@ def markdown(summary: dict[str, Any]) -> str:
             ]
     mismatch = summary.get("mismatch")
     if mismatch:
-        n = len(next(iter(mismatch["per_curve_pct"].values())))
+        conditions = ", ".join(mismatch["conditions"])
         lines += [
             "",
-            f"### Model mismatch (world a, {n} held-out curve triple(s), {', '.join(mismatch['conditions'])})",
+            f"### Model mismatch (world a, {_triples(mismatch['triples'])}, {conditions})",
             "",
             "| Method | success (%) |",
             "|---|---|",
@@ -577,6 +592,12 @@ def markdown(summary: dict[str, Any]) -> str:
     if summary["skipped"]:
         lines += ["", f"Skipped (no checkpoint given): {', '.join(METHODS[m] for m in summary['skipped'])}."]
     return "\n".join(lines)
+
+
+def _triples(indices: list[int]) -> str:
+    """Which held-out curve triples a mismatch study ran, numbered from 0 as in its job names."""
+    span = f"triple {indices[0]}" if len(indices) == 1 else f"triples {indices[0]}–{indices[-1]}"
+    return f"{len(indices)} of the {HELDOUT_COUNT} held-out curve triples ({span}, numbered from 0)"
 
 
 def markdown_sweep(sweep: dict[str, Any]) -> list[str]:
@@ -674,7 +695,7 @@ def plot(summary: dict[str, Any], folder: Path) -> list[Path]:
             gain = np.asarray(mismatch["per_curve_pct"][method]) - base
             axes.bar(np.arange(len(base)) + k * width, gain, width, label=METHODS[method])
         axes.axhline(0.0, color="black", linewidth=0.8)
-        axes.set_xticks(np.arange(len(base)) + 0.4 - width / 2, [f"curve {i}" for i in range(len(base))])
+        axes.set_xticks(np.arange(len(base)) + 0.4 - width / 2, [f"curve {i}" for i in mismatch["triples"]])
         axes.set_ylabel("success − base (pp)")
         axes.set_title("Model mismatch: gain over the base per held-out curve triple", fontsize=9)
         axes.legend(fontsize=7)

@@ -13,6 +13,12 @@ import numpy as np
 import pytest
 
 from lerobot_tear.degradation.profiles import STRESS_PROFILES
+from lerobot_tear.degradation.sampler import (
+    HELDOUT_COUNT,
+    HELDOUT_FAMILIES,
+    HELDOUT_SEED,
+    sample_curve_set,
+)
 from lerobot_tear.evaluation import evaluate
 from lerobot_tear.evaluation.conditions import (
     LIFT_PEAK_CURRENT_A,
@@ -116,6 +122,30 @@ def test_methods_without_a_checkpoint_are_skipped_and_jobs_are_paired_blocks(tmp
     mismatch = EvalConfig(worlds=["action"], conditions=["cool"], seeds=[5], mismatch=True, out=tmp_path)
     for job in plan(mismatch):
         pickle.dumps(job)  # what a worker process or a Ray task receives
+
+
+def test_the_mismatch_study_runs_the_held_out_triples_chosen_and_summarizes_those(tmp_path):
+    held_out = sample_curve_set(HELDOUT_COUNT, HELDOUT_SEED, HELDOUT_FAMILIES)
+    flags = dict(worlds=["action"], conditions=["cool"], methods=["base", "inverse"], seeds=[5], out=tmp_path)
+    second_half = EvalConfig(**flags, mismatch_first=4, mismatch_curves=4)
+    jobs = {job.name: job for job in plan(second_half) if job.name.startswith("mismatch/")}
+    assert sorted({name.split("/")[1] for name in jobs}) == ["c4", "c5", "c6", "c7"]
+    assert jobs["mismatch/c6/hot/inverse/s5"].kwargs["curves"] == held_out[6].to_dict()
+    # The same job as in a run of all eight: both halves' jobs can share one --out.
+    everything = {job.name: job for job in plan(EvalConfig(**flags))}
+    assert all(everything[name].kwargs == job.kwargs for name, job in jobs.items())
+    # The summary reads the triples run, named as in the jobs: base lifts nothing, the inverse one of two
+    # episodes per condition on triple 5 only.
+    def episodes(name: str, method: str) -> list[dict[str, bool]]:
+        return [{"success": method == "inverse" and name.startswith("mismatch/c5/") and k == 0} for k in range(2)]
+
+    results = {name: episodes(name, job.kwargs["method"]) for name, job in jobs.items()}
+    mismatch = evaluate.summarize_mismatch(second_half, results)
+    assert mismatch["triples"] == [4, 5, 6, 7]
+    assert mismatch["per_curve_pct"] == {"base": [0.0] * 4, "inverse": [0.0, 50.0, 0.0, 0.0]}
+    assert mismatch["gains"]["inverse-base"]["positive_curves"] == 1
+    with pytest.raises(ValueError, match="mismatch_first=5 with mismatch_curves=4: the triples run are 5..8"):
+        EvalConfig(**flags, mismatch_first=5, mismatch_curves=4)
 
 
 def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
