@@ -343,6 +343,22 @@ def _flat(
     return [e[key] for seed in seeds for e in results.get(f"{prefix}/s{seed}", [])]
 
 
+def _stressed_gain(
+    results: dict[str, list[dict[str, Any]]], world: str, method: str, stressed: list[str], seeds: list[int]
+) -> dict[str, Any]:
+    """The mean gain over the base across `stressed` conditions [pp]: per seed, then mean ± std over seeds, and
+    a bootstrap interval over the pooled paired episodes."""
+    rate = lambda m, c, s: np.mean(_flat(results, f"table/{world}/{c}/{m}", s))  # noqa: E731
+    per_seed = [np.mean([100 * (rate(method, c, [s]) - rate("base", c, [s])) for c in stressed]) for s in seeds]
+    pooled_m = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/{method}", seeds)]
+    pooled_b = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/base", seeds)]
+    return {
+        "delta_pp": float(np.mean(per_seed)),
+        "std_over_seeds_pp": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
+        "ci95_pp": paired_gain(pooled_m, pooled_b)["ci95_pp"] if pooled_m else [float("nan")] * 2,
+    }
+
+
 def summarize_table(config: EvalConfig, results: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Per world: per condition and method the success statistics, Δ over the base, the stressed mean Δ ± σ
     over seeds, and the nominal check."""
@@ -363,32 +379,8 @@ def summarize_table(config: EvalConfig, results: dict[str, list[dict[str, Any]]]
                 cells[condition][method] = cell
         summary = {"cells": cells, "stressed_gain": {}, "nominal_check": {}}
         for method in [m for m in methods if m != "base"]:
-            per_seed = (
-                [
-                    np.mean(
-                        [
-                            100
-                            * (
-                                np.mean(_flat(results, f"table/{world}/{c}/{method}", [s]))
-                                - np.mean(_flat(results, f"table/{world}/{c}/base", [s]))
-                            )
-                            for c in stressed
-                        ]
-                    )
-                    for s in config.seeds
-                ]
-                if stressed
-                else []
-            )
-            pooled_m = [
-                x for c in stressed for x in _flat(results, f"table/{world}/{c}/{method}", config.seeds)
-            ]
-            pooled_b = [x for c in stressed for x in _flat(results, f"table/{world}/{c}/base", config.seeds)]
-            summary["stressed_gain"][method] = {
-                "delta_pp": float(np.mean(per_seed)) if per_seed else float("nan"),
-                "std_over_seeds_pp": float(np.std(per_seed, ddof=1)) if len(per_seed) > 1 else 0.0,
-                "ci95_pp": paired_gain(pooled_m, pooled_b)["ci95_pp"] if pooled_m else [float("nan")] * 2,
-            }
+            if stressed:  # a run of the cool condition alone has no stressed gain to report
+                summary["stressed_gain"][method] = _stressed_gain(results, world, method, stressed, config.seeds)
             if NOMINAL_CONDITION in config.conditions:
                 ours = _flat(
                     results, f"table/{world}/{NOMINAL_CONDITION}/{method}", config.seeds, "trajectory_sha256"

@@ -148,6 +148,18 @@ def test_the_mismatch_study_runs_the_held_out_triples_chosen_and_summarizes_thos
         EvalConfig(**flags, mismatch_first=5, mismatch_curves=4)
 
 
+def test_a_run_of_the_cool_condition_alone_reports_no_stressed_gain(tmp_path):
+    """The mismatch study's runs evaluate the table at `cool` only: there is no stressed condition to average, so
+    the table's Δ column says "—" (it printed "+nan ± 0.0 [+nan, +nan]") and results.json holds no NaN gain."""
+    config = EvalConfig(worlds=["action"], conditions=["cool"], methods=["base", "inverse"], seeds=[1], episodes=1,
+                        horizon=5, mismatch=False, out=tmp_path, progress=False, executor=SERIAL)  # fmt: skip
+    summary = run(config)
+    assert summary["table"]["action"]["stressed_gain"] == {}
+    assert summary["table"]["action"]["nominal_check"]["inverse"] == {"identical": 1, "episodes": 1}
+    assert "| Assumed inverse | " in (table := (tmp_path / "table.md").read_text()) and "nan" not in table
+    assert [line.rsplit("|", 2)[1].strip() for line in table.splitlines() if line.startswith("| Assumed")] == ["—"]
+
+
 def test_finished_jobs_are_kept_and_skipped_on_a_rerun(tmp_path, monkeypatch):
     config = EvalConfig(
         worlds=["action"],
