@@ -345,9 +345,9 @@ def encode_column(tables: np.ndarray, register: Register, values: np.ndarray) ->
 
 
 class RegisterColumns:
-    """Several registers of every table row encoded in one go (what `encode_column` does for one): the
-    sensor sample writes nine registers of every servo per call, in one indexed store instead of nine
-    column-by-column ones."""
+    """Several registers of every table row encoded or decoded in one go (what `encode_column` and
+    `decode_column` do for one): the sensor sample writes nine registers of every servo per call, and a
+    telemetry read decodes seven, in one indexed store or load instead of column-by-column ones."""
 
     def __init__(self, registers: Sequence[Register]) -> None:
         self.registers = tuple(registers)
@@ -357,6 +357,7 @@ class RegisterColumns:
         sign_bits = [0 if r.sign_bit is None else 1 << r.sign_bit for r in self.registers]
         self._sign = np.array(sign_bits, dtype=np.int64)[:, None]
         self._signed = self._sign != 0
+        self._first_byte = np.cumsum([0] + [r.size for r in self.registers[:-1]])
 
     def encode(self, tables: np.ndarray, values: np.ndarray) -> None:
         """Store integers (already in range; `values[i]` for register i, any shape of one value per row)."""
@@ -364,12 +365,22 @@ class RegisterColumns:
         values = np.where(self._signed & (values < 0), -values | self._sign, values)  # sign-magnitude
         tables[:, self._columns] = ((values[self._rows] >> self._shifts) & 0xFF).T
 
+    def decode(self, tables: np.ndarray) -> np.ndarray:
+        """Every register of every table row as signed integers, [registers, rows] (`decode_column` of each)."""
+        raw = np.add.reduceat(tables[:, self._columns].T.astype(np.int64) << self._shifts, self._first_byte, axis=0)
+        return np.where(self._signed & (raw & self._sign != 0), -(raw & (self._sign - 1)), raw)
+
 
 SAMPLED = RegisterColumns([BY_NAME[name] for name in (
     "Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",
     "Present_Current", "Status", "Moving", "Goal_Position_2",
 )])  # fmt: skip
 """The registers a sensor sample writes, in the order `ServoBank.sample` computes them."""
+TELEMETRY = RegisterColumns([BY_NAME[name] for name in (
+    "Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",
+    "Present_Current", "Status",
+)])  # fmt: skip
+"""The registers `ServoBank.telemetry` returns (a SYNC_READ of the telemetry block), in its order."""
 SAMPLED_LOW = np.array([-np.inf, -32767, -1000, 0, 0, 0, -np.inf, -np.inf, -np.inf])[:, None, None]
 SAMPLED_HIGH = np.array([np.inf, 32767, 1000, 255, 255, 32767, np.inf, np.inf, np.inf])[:, None, None]
 """Each sampled register's range (the position and the profiled target wrap instead, Status and Moving are
@@ -1016,9 +1027,8 @@ class ServoBank:
         """The Present_* registers and Status of every servo as signed counts ([n_envs, n_servos]), sampled
         now: what a SYNC_READ of the telemetry block returns, without the bytes."""
         self.sample()
-        names = ("Present_Position", "Present_Velocity", "Present_Load", "Present_Voltage", "Present_Temperature",
-                 "Present_Current", "Status")  # fmt: skip
-        return {name: decode_column(self.tables, BY_NAME[name]).reshape(self.shape) for name in names}
+        values = TELEMETRY.decode(self.tables)
+        return {register.name: row.reshape(self.shape) for register, row in zip(TELEMETRY.registers, values)}
 
     def _on_write(self, registers: RegisterFile, names: tuple[str, ...]) -> None:
         """Firmware reactions to a write, from the bus or through `RegisterFile.set`: the model sees every write."""

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
@@ -31,7 +32,7 @@ drop_stale_caches(Path(__file__).parent)
 
 
 @intrinsic
-def _float64_pointer(typingctx, address):
+def float64_pointer(typingctx, address):
     """The float64 pointer at integer `address` (numba has no cast from an integer to a pointer)."""
     signature = types.CPointer(types.float64)(types.intp)
 
@@ -41,11 +42,26 @@ def _float64_pointer(typingctx, address):
     return signature, codegen
 
 
+@intrinsic
+def call_pointers(typingctx, function, first, second):
+    """Call the C function `void f(void *, void *)` at integer address `function` with the pointers at `first` and
+    `second` (e.g. `mj_step(model, data)`: compiled code stepping MuJoCo without a Python call per step)."""
+    signature = types.void(types.intp, types.intp, types.intp)
+
+    def codegen(context, builder, sig, args):
+        pointer = ir.IntType(8).as_pointer()
+        callee = builder.inttoptr(args[0], ir.FunctionType(ir.VoidType(), [pointer, pointer]).as_pointer())
+        builder.call(callee, [builder.inttoptr(args[1], pointer), builder.inttoptr(args[2], pointer)])
+        return context.get_dummy_value()
+
+    return signature, codegen
+
+
 @jit
 def gather(addresses: np.ndarray, size: int, index: np.ndarray, out: np.ndarray) -> None:
     """`out[e, j] = array_e[index[e, j]]` for the float64 arrays of `size` elements at `addresses[e]`."""
     for e in range(addresses.size):
-        source = numba.carray(_float64_pointer(addresses[e]), size)
+        source = numba.carray(float64_pointer(addresses[e]), size)
         for j in range(index.shape[1]):
             out[e, j] = source[index[e, j]]
 
@@ -54,7 +70,7 @@ def gather(addresses: np.ndarray, size: int, index: np.ndarray, out: np.ndarray)
 def scatter(addresses: np.ndarray, size: int, index: np.ndarray, values: np.ndarray) -> None:
     """`array_e[index[e, j]] = values[e, j]` for the float64 arrays of `size` elements at `addresses[e]`."""
     for e in range(addresses.size):
-        target = numba.carray(_float64_pointer(addresses[e]), size)
+        target = numba.carray(float64_pointer(addresses[e]), size)
         for j in range(index.shape[1]):
             target[index[e, j]] = values[e, j]
 

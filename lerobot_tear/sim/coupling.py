@@ -18,18 +18,33 @@ torque: gravity and external torques, plus contact and limit forces of the last 
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 
 from lerobot_tear.servo.kernel import jit
 from lerobot_tear.servo.model import ServoBank
-from lerobot_tear.sim.batch_arrays import BatchArray, gather, scatter
+from lerobot_tear.sim.batch_arrays import BatchArray, float64_pointer, call_pointers, gather, scatter
 
 DIVERGENCE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 """MuJoCo warnings that mean a state blew up (MuJoCo then resets that MjData by itself)."""
 _DIVERGENCE_ROWS = np.array([int(w) for w in DIVERGENCE_WARNINGS])
+
+
+def _mj_step_address() -> int:
+    """The address of MuJoCo's C `mj_step`, in the library the `mujoco` package ships (and its bindings loaded)."""
+    package = Path(mujoco.__file__).parent
+    library = next((p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll") for p in sorted(package.glob(pattern))), None)
+    if library is None:
+        raise ImportError(f"no MuJoCo library (libmujoco.so*, libmujoco*.dylib, mujoco.dll) in {package}")
+    return ctypes.cast(ctypes.CDLL(str(library)).mj_step, ctypes.c_void_p).value
+
+
+MJ_STEP = _mj_step_address()
 
 
 class SimulationDiverged(RuntimeError):
@@ -85,12 +100,11 @@ class ServoCoupling:
         self._q, self._qd, self._load = np.zeros(shape), np.zeros(shape), np.zeros(shape)
         self._frictionloss = np.zeros(shape)
         self._damping = np.zeros(shape)
-        # Each arm's friction and damping, written into the shared model before that arm's physics step: through
-        # views of the model's rows when the servo dofs are consecutive (~150 ns a write instead of ~400).
-        self._dof_frictionloss, self._dof_damping = model.dof_frictionloss, model.dof_damping
-        consecutive = isinstance(self.dofs, slice)
-        self._model_rows = (model.dof_frictionloss[self.dofs], model.dof_damping[self.dofs]) if consecutive else None
-        self._arm_rows = list(zip(self._frictionloss, self._damping))
+        # Each arm's friction and damping, written into the shared model before that arm's physics step, and MuJoCo
+        # stepped, by compiled code (`physics_steps`) that reaches the model, the data and mj_step by address.
+        self._model_rows_at = BatchArray([model.dof_frictionloss, model.dof_damping])
+        self._model_address = model._address
+        self._data_addresses = np.array([data._address for data in self.datas], dtype=np.intp)
         self._phase = 0
         self.steps_taken = 0
         """Physics steps taken since the coupling was built (a stamp for the instant a sample reads)."""
@@ -115,25 +129,18 @@ class ServoCoupling:
 
     # --- stepping ------------------------------------------------------------------------------------------------
     def step(self, n: int = 1) -> None:
-        """Advance every environment by `n` physics steps."""
-        model, datas, dofs = self.model, self.datas, self.dofs
-        batch = len(datas) > 1
-        arms = list(zip(datas, self._arm_rows))
-        # where each arm's friction and damping go in the shared model: into the rows' views, or by index
-        rows = self._model_rows
-        model_frictionloss, model_damping, where = (*rows, ...) if rows else (self._dof_frictionloss, self._dof_damping, dofs)
-        for _ in range(n):
+        """Advance every environment by `n` physics steps: each servo update in Python, the physics steps between
+        two updates of every arm in one compiled call (`physics_steps`, MuJoCo's `mj_step` called directly)."""
+        rows_at = self._model_rows_at
+        while n > 0:
             if self._phase == 0:
                 self._update()
-            self._phase = (self._phase + 1) % self.servo_steps
-            if batch:  # one model, each arm's own friction: write it before that arm's step
-                for data, (frictionloss, damping) in arms:
-                    model_frictionloss[where] = frictionloss
-                    model_damping[where] = damping
-                    mujoco.mj_step(model, data)
-            else:
-                mujoco.mj_step(model, datas[0])
-            self.steps_taken += 1
+            steps = min(n, self.servo_steps - self._phase)
+            physics_steps(MJ_STEP, self._model_address, self._data_addresses, rows_at.addresses, rows_at.size,
+                          self._dof_list, self._frictionloss, self._damping, steps)  # fmt: skip
+            self._phase = (self._phase + steps) % self.servo_steps
+            self.steps_taken += steps
+            n -= steps
 
     def check_divergence(self) -> np.ndarray:
         """Mark environments MuJoCo reported diverging (it resets such a state by itself); returns `diverged`."""
@@ -148,7 +155,7 @@ class ServoCoupling:
 
     def _update(self) -> None:
         """One servo update: read the joints, step the bank over the interval, hand its output to MuJoCo."""
-        model, datas, bank, dofs = self.model, self.datas, self.bank, self.dofs
+        model, datas, bank = self.model, self.datas, self.bank
         q, qd, load = self._q, self._qd, self._load
         bank.sync()
         qpos_at, qvel_at, bias_at = self._qpos_at, self._qvel_at, self._bias_at
@@ -163,17 +170,29 @@ class ServoCoupling:
             external = self._external()
             load -= external
         drive = bank.step(self.servo_steps * float(model.opt.timestep), bank.q, bank.qd, load.copy())
-        slope = drive.torque_slope_nm_s_per_rad
-        ctrl = drive.torque_nm + slope * bank.qd
-        np.add(drive.damping_nm_s_per_rad, slope, out=self._damping)
-        self._frictionloss[:] = drive.friction_nm
         ctrl_at, applied_at = self._ctrl_at, self._applied_at
         write_drive(ctrl_at.addresses, applied_at.addresses, ctrl_at.size, applied_at.size, self._actuator_index,
-                    self._dof_index, ctrl, external if pushing else ctrl, pushing)  # fmt: skip
-        if len(datas) == 1:
-            self._dof_frictionloss[dofs] = self._frictionloss[0]
-            self._dof_damping[dofs] = self._damping[0]
+                    self._dof_index, drive.torque_nm, drive.torque_slope_nm_s_per_rad, bank.qd, drive.damping_nm_s_per_rad,
+                    drive.friction_nm, self._damping, self._frictionloss, external if pushing else load, pushing)  # fmt: skip
 
+
+
+@jit
+def physics_steps(
+    mj_step: int, model: int, datas: np.ndarray, rows_at: np.ndarray, nv: int, dofs: np.ndarray, frictionloss: np.ndarray,
+    damping: np.ndarray, n: int,
+) -> None:  # fmt: skip
+    """`n` physics steps of every arm (`mj_step` at that address, on the `MjModel` and each `MjData` at theirs),
+    each arm's friction and damping ([n_envs, n_servos]) written into the shared model's `dof_frictionloss` and
+    `dof_damping` (at `rows_at`, `nv` long) before its step: one model, each arm's own friction."""
+    model_frictionloss = numba.carray(float64_pointer(rows_at[0]), nv)
+    model_damping = numba.carray(float64_pointer(rows_at[1]), nv)
+    for _ in range(n):
+        for e in range(datas.size):
+            for j in range(dofs.size):
+                model_frictionloss[dofs[j]] = frictionloss[e, j]
+                model_damping[dofs[j]] = damping[e, j]
+            call_pointers(mj_step, model, datas[e])
 
 
 @jit
@@ -190,11 +209,19 @@ def read_joints(
 @jit
 def write_drive(
     ctrl_at: np.ndarray, applied_at: np.ndarray, nu: int, nv: int, actuator_index: np.ndarray, dof_index: np.ndarray,
-    ctrl: np.ndarray, external: np.ndarray, pushing: bool,
+    torque: np.ndarray, slope: np.ndarray, qd: np.ndarray, damping: np.ndarray, friction: np.ndarray,
+    damping_out: np.ndarray, friction_out: np.ndarray, external: np.ndarray, pushing: bool,
 ) -> None:  # fmt: skip
-    """Every arm's motor torques into `ctrl` and, when effects push on the joints, their torques into
-    `qfrc_applied` (`batch_arrays.scatter` of each), in one call."""
-    scatter(ctrl_at, nu, actuator_index, ctrl)
+    """A servo update's output handed to every arm, in one call: the held motor torque τ + slope·ω into `ctrl`, the
+    gears' damping plus the slope into `damping_out` and the friction budget into `friction_out` (each arm's rows
+    of the model, written before its physics steps) and, when effects push on the joints, their torques into
+    `qfrc_applied`."""
+    for e in range(ctrl_at.size):
+        ctrl = numba.carray(float64_pointer(ctrl_at[e]), nu)
+        for j in range(actuator_index.shape[1]):
+            ctrl[actuator_index[e, j]] = torque[e, j] + slope[e, j] * qd[e, j]
+            damping_out[e, j] = damping[e, j] + slope[e, j]
+            friction_out[e, j] = friction[e, j]
     if pushing:
         scatter(applied_at, nv, dof_index, external)
 

@@ -60,3 +60,13 @@ def test_the_sampled_registers_are_stored_as_the_firmware_encodes_them_for_every
     for servo, table in enumerate(tables):
         for name, pair in named.items():
             assert BY_NAME[name].decode(bytes(table)) == pair[servo], name
+
+
+def test_the_telemetry_registers_decode_for_every_servo_at_once_as_each_register_alone():
+    from lerobot_tear.servo.model import TABLE_SIZE, TELEMETRY, decode_column
+
+    tables = np.random.default_rng(0).integers(0, 256, (64, TABLE_SIZE), dtype=np.uint8)  # every sign and byte
+    decoded = TELEMETRY.decode(tables)
+    for register, row in zip(TELEMETRY.registers, decoded):
+        np.testing.assert_array_equal(row, decode_column(tables, register), err_msg=register.name)
+        assert row.dtype == np.int64

@@ -42,3 +42,25 @@ def test_arrays_it_cannot_address_safely_are_refused(datas):
         BatchArray([datas[0].xmat[:, 0]])
     with pytest.raises(IndexError, match="outside"):
         BatchArray([d.qpos for d in datas]).index([datas[0].qpos.size])
+
+
+def test_compiled_physics_steps_step_each_arm_as_mujoco_does_with_its_own_friction_and_damping():
+    from lerobot_tear.sim.coupling import MJ_STEP, physics_steps
+
+    model = mujoco.MjModel.from_xml_path(str(asset("so101", "scene.xml")))
+    dofs = np.arange(6)
+    friction, damping = np.array([[0.0] * 6, [0.3] * 6]), np.array([[0.1] * 6, [2.0] * 6])
+    compiled, stepped = ([mujoco.MjData(model) for _ in range(2)] for _ in range(2))
+    for data in compiled + stepped:
+        data.qpos[:6] = [0.4, -0.3, 0.5, 0.2, -0.1, 0.3]
+    rows = BatchArray([model.dof_frictionloss, model.dof_damping])
+    addresses = np.array([d._address for d in compiled], dtype=np.intp)
+    physics_steps(MJ_STEP, model._address, addresses, rows.addresses, rows.size, dofs, friction, damping, 25)
+    for _ in range(25):
+        for k, data in enumerate(stepped):
+            model.dof_frictionloss[dofs], model.dof_damping[dofs] = friction[k], damping[k]
+            mujoco.mj_step(model, data)
+    for mine, theirs in zip(compiled, stepped):
+        np.testing.assert_array_equal(mine.qpos, theirs.qpos)
+        np.testing.assert_array_equal(mine.qvel, theirs.qvel)
+    assert not np.array_equal(compiled[0].qpos, compiled[1].qpos)  # each arm had its own friction and damping
