@@ -24,6 +24,7 @@ import multiprocessing
 from collections.abc import Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -34,7 +35,7 @@ from lerobot_tear.servo.model import OperatingConditions, ServoModel
 from lerobot_tear.servo.replay import teacher_forced, winding_above_case
 from lerobot_tear.servo.union import UnionModel, union_of
 from lerobot_tear.servo.vector import ParameterVector
-from lerobot_tear.sim.replay import free_running
+from lerobot_tear.sim.replay import free_running, goal_counts_of, replay_codec
 from lerobot_tear.sim.twin import TwinConfig
 from lerobot_tear.telemetry.log import TelemetryLog
 
@@ -217,6 +218,7 @@ class Replayer:
             noise_seeds=np.array([b.index for b in blocks]),
             period_s=self.period_s, segment_values=block_values,
             start_winding_c=self.start_winding(model, blocks) if start_winding_c is None else start_winding_c,
+            goal_counts=self._goal_counts[rows],
         )  # fmt: skip
         channels = {c: prediction[c] if candidates is not None else prediction[c][None] for c in FREE_RUN_CHANNELS}
         diverged = np.asarray(prediction.diverged).reshape(k, len(blocks))
@@ -265,6 +267,11 @@ class Replayer:
             frame = self.data.log.frame.iloc[self.episode_rows(episodes)].reset_index(drop=True)
             self._episode_logs = {"episodes": episodes, "log": replace(self.data.log, frame=frame)}
         return self._episode_logs["log"]
+
+    @cached_property
+    def _goal_counts(self) -> np.ndarray:
+        """[rows, joints] every row's Goal_Position counts, converted once (every free run replays some of them)."""
+        return goal_counts_of(self.data.log, replay_codec())
 
 
 def _union_groups(models: Sequence[ServoModel]) -> list[tuple[UnionModel | None, list[int]]]:

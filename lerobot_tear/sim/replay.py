@@ -74,6 +74,7 @@ def free_running(
     period_s: float | None = None,
     segment_values: np.ndarray | None = None,
     start_winding_c: np.ndarray | None = None,
+    goal_counts: np.ndarray | None = None,
 ) -> Prediction:
     """Replay `log` (a `TelemetryLog`) free-running; see the module docstring.
 
@@ -101,13 +102,20 @@ def free_running(
             logged case temperature plus `winding_above_case` of the log at that row, the model's thermal network
             driven by the logged currents, with `servo_model`'s own values even under `segment_values`). A caller
             replaying parts of one log, or segments of different models, gives each segment's own.
+        goal_counts: [rows, joints] the Goal_Position counts of `log`'s goals (`goal_counts_of`), when the caller
+            has them already (default: converted here, one LeRobot call per row; a caller replaying parts of one
+            log many times converts the whole log once).
     """
     config = _config_for(log, config or TwinConfig())
     model = servo_model or config.servo_model()
-    codec = So101Codec(make_follower("replay", robot_id, calibration_dir).bus)
+    codec = replay_codec(calibration_dir, robot_id)
     if period_s is not None and not period_s > 0:
         raise ValueError(f"period_s must be a positive number of seconds, got {period_s}")
-    segments = _segments(log, codec, segment_s, period_s)
+    if goal_counts is None:
+        goal_counts = goal_counts_of(log, codec)
+    elif np.shape(goal_counts) != (len(log), len(codec.joints)):
+        raise ValueError(f"goal_counts must be [rows, joints] = [{len(log)}, {len(codec.joints)}], got {np.shape(goal_counts)}")
+    segments = _segments(log, codec, segment_s, period_s, goal_counts)
     n_segments = len(segments.first_row)
     if start_winding_c is None:
         excess = winding_above_case(log, model, conditions=config.conditions())[segments.first_row]
@@ -181,7 +189,17 @@ def _config_for(log: Any, config: TwinConfig) -> TwinConfig:
     return replace(config, **changes) if changes else config
 
 
-def _segments(log: Any, codec: So101Codec, segment_s: float, period_s: float | None = None) -> _Segments:
+def replay_codec(calibration_dir: Path = CALIBRATION, robot_id: str = TWIN_ROBOT_ID) -> So101Codec:
+    """The codec of the LeRobot calibration a replayed log's positions were recorded with."""
+    return So101Codec(make_follower("replay", robot_id, calibration_dir).bus)
+
+
+def goal_counts_of(log: Any, codec: So101Codec) -> np.ndarray:
+    """[rows, joints] the Goal_Position counts of `log`'s LeRobot goal positions, by `codec`'s calibration."""
+    return np.array([list(codec.raw_goal(dict(zip(codec.joints, row))).values()) for row in log.channel("goal_pos")], dtype=float)
+
+
+def _segments(log: Any, codec: So101Codec, segment_s: float, period_s: float | None, raw_goal: np.ndarray) -> _Segments:
     frame = log.frame
     time_s = frame["timestamp"].to_numpy(dtype=float)
     episode = frame["episode_index"].to_numpy()
@@ -197,8 +215,6 @@ def _segments(log: Any, codec: So101Codec, segment_s: float, period_s: float | N
             starts.append(chunk[0])
             lengths.append(len(chunk))
     starts, lengths = np.array(starts), np.array(lengths)
-    goals = log.channel("goal_pos")
-    raw_goal = np.array([[v for v in codec.raw_goal(dict(zip(codec.joints, row))).values()] for row in goals], dtype=float)
     length = lengths.max()
     padded = np.empty((len(starts), length, len(codec.joints)))
     for e, (first, n) in enumerate(zip(starts, lengths)):

@@ -11,7 +11,7 @@ from lerobot_tear.servo.model import ServoModel
 from lerobot_tear.servo.parameter import Parameter
 from lerobot_tear.servo.union import union_of
 from lerobot_tear.servo.vector import ParameterVector
-from lerobot_tear.sim.replay import free_running
+from lerobot_tear.sim.replay import free_running, goal_counts_of, replay_codec
 
 from lerobot_tear.sim.poses import pose
 from lerobot_tear.sim.scenarios import Scenario
@@ -102,8 +102,12 @@ def test_a_stretch_predicts_the_same_whatever_it_is_replayed_with_given_its_seed
     alone = free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([7]), period_s=period)
     # after a longer stretch, whose rows shift the mean row spacing and whose segment is numbered first
     batched = free_running(log_of((300, 701), (0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]), period_s=period)
+    # the goals' register counts converted once for the whole log (a replayer's), then given for a stretch of it
+    counts = goal_counts_of(own_log, replay_codec())
+    given = free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([7]), period_s=period, goal_counts=counts[:240])
     for channel in alone.channels:
         np.testing.assert_array_equal(alone[channel], batched[channel][401:], err_msg=channel)
+        np.testing.assert_array_equal(alone[channel], given[channel], err_msg=channel)
     with pytest.raises(ValueError, match="one seed per segment"):
         free_running(log_of((0, 240)), segment_s=1e9, noise_seeds=np.array([3, 7]))
 
