@@ -184,7 +184,9 @@ def physics_steps(
 ) -> None:  # fmt: skip
     """`n` physics steps of every arm (`mj_step` at that address, on the `MjModel` and each `MjData` at theirs),
     each arm's friction and damping ([n_envs, n_servos]) written into the shared model's `dof_frictionloss` and
-    `dof_damping` (at `rows_at`, `nv` long) before its step: one model, each arm's own friction."""
+    `dof_damping` (at `rows_at`, `nv` long) before its step: one model, each arm's own friction. MuJoCo's
+    warnings are counted in each `MjData` as from Python (`check_divergence` reads them); a fatal MuJoCo error
+    (`mju_error`, e.g. its arena exhausted) is not turned into a Python exception here as the bindings do."""
     model_frictionloss = numba.carray(float64_pointer(rows_at[0]), nv)
     model_damping = numba.carray(float64_pointer(rows_at[1]), nv)
     for _ in range(n):
