@@ -28,7 +28,7 @@ import numpy as np
 
 from lerobot_tear.servo.kernel import jit
 from lerobot_tear.servo.model import ServoBank
-from lerobot_tear.sim.batch_arrays import BatchArray, float64_pointer, call_pointers, gather, scatter
+from lerobot_tear.sim.batch_arrays import BatchArray, call_pointers, float64_pointer, gather, scatter
 
 DIVERGENCE_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 """MuJoCo warnings that mean a state blew up (MuJoCo then resets that MjData by itself)."""
